@@ -215,3 +215,88 @@ fn eval_prints_a_thesis_shaped_table() {
     // The thesis's time stamps of Table 5.7.
     assert!(out.contains("2.06") && out.contains("10.02"), "{out}");
 }
+
+#[test]
+fn chain32_simulates_at_1_khz_and_a_short_piece_replays() {
+    let dir = temp_dir("chain32");
+    let (bin, chain, est) = (
+        dir.join("c32.bin"),
+        dir.join("c32.chain.toml"),
+        dir.join("est.csv"),
+    );
+    let (bin_s, chain_s, est_s) = (
+        bin.to_str().unwrap(),
+        chain.to_str().unwrap(),
+        est.to_str().unwrap(),
+    );
+    let sim = imu_cli(&[
+        "simulate",
+        "--scenario",
+        "chain32",
+        "--seconds",
+        "1",
+        "--out",
+        bin_s,
+        "--chain-out",
+        chain_s,
+    ]);
+    let err = String::from_utf8_lossy(&sim.stderr);
+    assert!(sim.status.success(), "{err}");
+    // 32 modules × 1000 Hz × 1 s, less the odd dropped sample and the clock spread.
+    let n: usize = err
+        .rsplit(": ")
+        .next()
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no sample count in {err}"));
+    assert!((31_000..=33_000).contains(&n), "{err}");
+    assert!(err.contains("from 32 modules"), "{err}");
+    ok(&[
+        "replay",
+        bin_s,
+        "--chain",
+        chain_s,
+        "--scenario",
+        "chain32",
+        "--out",
+        est_s,
+    ]);
+    let text = std::fs::read_to_string(&est).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for i in 1..=32 {
+        assert!(
+            header.contains(&format!("link_{i:02}.quat_w").as_str()),
+            "{header:?}"
+        );
+    }
+    for i in 2..=32 {
+        assert!(
+            header.contains(&format!("h{i:02}.angle").as_str()),
+            "{header:?}"
+        );
+    }
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.len() > 1000, "{} rows", rows.len());
+    // Still at rest in the first second: every sensor's quaternion is a unit quaternion, and
+    // every hinge angle is within the drift that an uncalibrated gyro bias (2 °/s sd per axis,
+    // before the rest detector has learnt it) gives in 1 s.
+    let last: Vec<&str> = rows.last().unwrap().split(',').collect();
+    assert_eq!(last.len(), header.len());
+    let value = |i: usize| -> f64 {
+        last[i]
+            .parse()
+            .unwrap_or_else(|_| panic!("{} = {:?}", header[i], last[i]))
+    };
+    for (i, h) in header.iter().enumerate() {
+        if h.ends_with(".angle") {
+            let a = value(i);
+            assert!(a.abs() < 15f64.to_radians(), "{h} = {a} rad at rest");
+        }
+        if h.ends_with(".quat_w") {
+            let norm: f64 = (i..i + 4).map(|k| value(k).powi(2)).sum::<f64>().sqrt();
+            assert!((norm - 1.0).abs() < 1e-4, "{h}: |q| = {norm}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

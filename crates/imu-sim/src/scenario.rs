@@ -281,6 +281,10 @@ pub const SCENARIOS: &[(&str, &str)] = &[
         "5-link chain, hinges about z, y, x, y, x, random smooth motion, 3-axis gyros",
     ),
     (
+        "chain32",
+        "32-link snake, hinges about z, y, x in turn, 32 3-axis modules at 1 kHz, random smooth motion",
+    ),
+    (
         "human-arm",
         "torso, 3-DOF shoulder, elbow and wrist hinges; 9-axis modules; random smooth motion",
     ),
@@ -315,6 +319,7 @@ impl Scenario {
             "fanuc-exp7" => fanuc_exp(7, &mut rng),
             "fanuc-fast" => fanuc_fast(&mut rng),
             "chain5" => chain5(&mut rng),
+            "chain32" => chain32(&mut rng),
             "human-arm" => human_arm(&mut rng),
             "imu9-random" => imu9_random(&mut rng),
             "rest" => rest(&mut rng),
@@ -1056,6 +1061,96 @@ fn chain5(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     }
 }
 
+/// Number of modules (and links) of `chain32`: every address the network has (0..=31).
+pub const CHAIN32_MODULES: usize = 32;
+
+/// Sample rate of `chain32`, Hz.
+pub const CHAIN32_ODR_HZ: f64 = 1000.0;
+
+/// A long chain for load tests: [`CHAIN32_MODULES`] links of 8 cm standing up from the base (a
+/// snake robot or continuum arm), hinge `i` about z, y, x for `i` mod 3 = 0, 1, 2, one module
+/// with a 3-axis digital gyro on every link, every joint in random smooth motion (≤ 20°, ≤ 30 °/s
+/// each, so the tip's rate stays inside the gyro's ±573 °/s), sampled at [`CHAIN32_ODR_HZ`] with
+/// the thesis network's jitter and latency. (One 1 Mbit/s CAN bus could not carry 32 modules at
+/// 1 kHz; the timing model has no bus load, so this is the chain the GUI and the tracker must keep
+/// up with, not a bus design.)
+fn chain32(rng: &mut Xoshiro256PlusPlus) -> Scenario {
+    let n = CHAIN32_MODULES;
+    let rest_s = 3.0;
+    let duration_s = 30.0;
+    let axes = [Vector3::z(), Vector3::y(), Vector3::x()];
+    let axis = |i: usize| axes[i % 3];
+    let mut joints_m = Vec::with_capacity(n);
+    let mut sensors = Vec::with_capacity(n);
+    for i in 0..n {
+        let origin = if i == 0 {
+            [0.0, 0.0, 0.05]
+        } else {
+            [0.0, 0.0, 0.08]
+        };
+        joints_m.push(joint(
+            &format!("h{:02}", i + 1),
+            origin,
+            axis(i),
+            random(rng, 20.0, 30.0, rest_s, duration_s - 1.0),
+        ));
+        sensors.push(SimSensor {
+            name: format!("link_{:02}", i + 1),
+            module_id: i as u8,
+            placement: SensorPlacement {
+                link: i + 1,
+                position_m: Vector3::new(0.02, 0.0, 0.04),
+                nominal_mount: UnitQuaternion::identity(),
+                misalignment: misalignment(rng, 2.0),
+            },
+            hardware: digital_hw(),
+        });
+    }
+    let segments = (0..n)
+        .map(|i| TrackedSegment {
+            name: format!("seg_{:02}", i + 1),
+            sensor: i,
+            mount: UnitQuaternion::identity(),
+        })
+        .collect();
+    let joints = (1..n)
+        .map(|i| TrackedJoint {
+            name: format!("h{:02}", i + 1),
+            parent: i - 1,
+            child: i,
+            hinge_axis: Some(axis(i)),
+        })
+        .collect();
+    let quantities = (1..n)
+        .map(|i| Quantity {
+            label: format!("h{:02}", i + 1),
+            truth: Truth::Joint {
+                joint: i,
+                sign: 1.0,
+            },
+            estimate: Estimate::HingeAngle { joint: i - 1 },
+            thesis_deg: vec![],
+            commanded_deg: vec![],
+        })
+        .collect();
+    Scenario {
+        name: "chain32".into(),
+        description: SCENARIOS[9].1.to_string(),
+        chain: ChainModel { joints: joints_m },
+        sensors,
+        duration_s,
+        rest_s,
+        timing: TimingSpec::thesis(CHAIN32_ODR_HZ),
+        segments,
+        joints,
+        rigid_groups: vec![],
+        table_times_s: own_table(duration_s, rest_s),
+        table_offset_s: 0.0,
+        quantities,
+        calibration_joints: vec![],
+    }
+}
+
 fn human_arm(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     let rest_s = 3.0;
     let duration_s = 25.0;
@@ -1216,7 +1311,7 @@ fn human_arm(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     ];
     Scenario {
         name: "human-arm".into(),
-        description: SCENARIOS[9].1.to_string(),
+        description: SCENARIOS[10].1.to_string(),
         chain: ChainModel { joints: joints_m },
         sensors,
         duration_s,
@@ -1291,7 +1386,7 @@ fn imu9_random(rng: &mut Xoshiro256PlusPlus) -> Scenario {
         .collect();
     Scenario {
         name: "imu9-random".into(),
-        description: SCENARIOS[10].1.to_string(),
+        description: SCENARIOS[11].1.to_string(),
         chain: ChainModel { joints: joints_m },
         sensors,
         duration_s,
@@ -1313,7 +1408,7 @@ fn rest(rng: &mut Xoshiro256PlusPlus) -> Scenario {
         j.motion = JointMotion::Fixed(0.0);
     }
     s.name = "rest".into();
-    s.description = SCENARIOS[11].1.to_string();
+    s.description = SCENARIOS[12].1.to_string();
     s.duration_s = 60.0;
     s.rest_s = 60.0;
     s.table_times_s.clear();

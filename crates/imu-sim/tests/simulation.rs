@@ -259,3 +259,72 @@ fn high_pass_defect_makes_a_held_rate_decay() {
         "with the defect the 0.5 rad/s rate decays: {decayed}"
     );
 }
+
+#[test]
+fn chain32_carries_32_modules_sampled_at_1_khz() {
+    use imu_sim::scenario::{CHAIN32_MODULES, CHAIN32_ODR_HZ};
+    let sc = Scenario::by_name("chain32", 1).unwrap();
+    assert_eq!((CHAIN32_MODULES, CHAIN32_ODR_HZ), (32, 1000.0));
+    assert_eq!(sc.sensors.len(), 32);
+    assert_eq!(sc.timing.odr_hz, 1000.0);
+    let mut ids: Vec<u8> = sc.sensors.iter().map(|s| s.module_id).collect();
+    ids.sort_unstable();
+    assert_eq!(
+        ids,
+        (0..32).collect::<Vec<u8>>(),
+        "every network address once"
+    );
+    let spec = sc.chain_spec().unwrap();
+    assert_eq!((spec.segment_count(), sc.joints.len()), (32, 31));
+    assert!(sc.duration_s >= 10.0 && sc.duration_s <= 60.0);
+    // Half a second: ~500 samples from every module, 1 ms apart on its own clock (0.5 % clock
+    // spread, 1 in 2000 dropped), each with three gyro axes.
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); 32];
+    for s in Simulation::new(
+        &sc,
+        SimOptions {
+            duration_s: Some(0.5),
+            ..SimOptions::default()
+        },
+    )
+    .unwrap()
+    {
+        assert!(matches!(s.record.gyro, Some(GyroRaw::Digital3(_))));
+        assert_eq!(usize::from(s.record.module.get()), s.sensor);
+        times[s.sensor].push(s.truth.t_s);
+    }
+    for (m, t) in times.iter().enumerate() {
+        assert!(
+            (485..=515).contains(&t.len()),
+            "module {m}: {} samples",
+            t.len()
+        );
+        let mut dt: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        dt.sort_by(f64::total_cmp);
+        let median = dt[dt.len() / 2];
+        assert!(
+            (median - 1e-3).abs() < 3e-5,
+            "module {m}: median period {median} s"
+        );
+    }
+    // After the rest every joint moves, and the tip turns faster than the base.
+    let t = sc.rest_s + 5.0;
+    assert!(!sc.chain.is_moving(sc.rest_s - 0.5) && sc.chain.is_moving(t));
+    let peak = |sensor: usize| {
+        (0..200)
+            .map(|k| {
+                let t = sc.rest_s + (sc.duration_s - sc.rest_s - 1.0) * f64::from(k) / 200.0;
+                sc.chain
+                    .sensor_at(&sc.sensors[sensor].placement, t)
+                    .gyr_rad_s
+                    .norm()
+            })
+            .fold(0.0, f64::max)
+            .to_degrees()
+    };
+    let (base, tip) = (peak(0), peak(31));
+    assert!(
+        base > 5.0 && tip > base && tip < 500.0,
+        "base {base} °/s, tip {tip} °/s"
+    );
+}

@@ -15,7 +15,8 @@ use imu_sim::eval::{EvalResult, Method, evaluate};
 /// run. Errors are measured against the true (smooth) trajectory, not the linear reference.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
-    /// Scenario name, or `all` for every scenario that has something to score.
+    /// Scenario name (see `imu-cli simulate --list`), or `all` for every scenario that has
+    /// something to score (`chain32`, 32 modules at 1 kHz for 30 s, takes the longest).
     #[arg(long, default_value = "all")]
     pub scenario: String,
     /// Seed of the simulation (same seed, same numbers).

@@ -18,7 +18,7 @@ use imu_sim::{Day, Scenario, SimOptions, SimSample, Simulation};
 /// `.csv` / `.csv.gz` imu-csv with `gt.*` ground-truth columns.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SimulateArgs {
-    /// Scenario to run (see `--list`).
+    /// Scenario to run (see `--list`; `chain32` is the load test: 32 modules at 1 kHz).
     #[arg(long, required_unless_present = "list")]
     pub scenario: Option<String>,
     /// List the scenarios and exit.
