@@ -291,6 +291,8 @@ pub struct GuiApp {
     pub ended: bool,
     backend: Backend,
     ctx_slot: Arc<OnceLock<egui::Context>>,
+    /// The latest [`Event::Seeked`]'s epoch.
+    seek_epoch: u64,
 }
 
 impl std::fmt::Debug for GuiApp {
@@ -347,6 +349,7 @@ impl GuiApp {
             ended: false,
             backend,
             ctx_slot,
+            seek_epoch: 0,
         }
     }
 
@@ -426,10 +429,16 @@ impl GuiApp {
                         self.recording = RecordingState::Idle;
                     }
                 }
-                Event::Seeked { t_s } => {
+                Event::Seeked { t_s, epoch } => {
+                    self.seek_epoch = epoch;
                     self.store.clear_history();
                     self.store.latest_t_s = t_s;
                     self.ended = false;
+                }
+                Event::Duration { duration_s } => {
+                    if let Some(info) = &mut self.connected {
+                        info.duration_s = Some(duration_s);
+                    }
                 }
                 Event::EndOfStream => {
                     self.ended = true;
@@ -448,6 +457,10 @@ impl GuiApp {
             }
         }
         while let Some(batch) = self.backend.try_batch() {
+            if batch.seek_epoch < self.seek_epoch {
+                // Sent before the latest seek: the old position.
+                continue;
+            }
             self.store.ingest(batch);
         }
     }
@@ -668,17 +681,29 @@ impl GuiApp {
             self.backend
                 .send(Command::SetSpeed(Speed::Factor(self.playback.factor)));
         }
-        if let (true, Some(duration_s)) = (info.seekable, info.duration_s) {
-            if !ui.input(|i| i.pointer.any_down()) {
-                self.playback.seek_s = self.store.latest_t_s.clamp(0.0, duration_s);
-            }
-            let r = ui.add(
-                egui::Slider::new(&mut self.playback.seek_s, 0.0..=duration_s).text("position s"),
-            );
-            if r.drag_stopped() || (r.changed() && !r.dragged()) {
-                self.backend.send(Command::Seek(self.playback.seek_s));
-            }
+        if !info.seekable {
+            return;
         }
+        let Some(duration_s) = info.duration_s else {
+            ui.label("position: finding the length of the recording…");
+            return;
+        };
+        if !ui.input(|i| i.pointer.any_down()) {
+            self.playback.seek_s = self.store.latest_t_s.clamp(0.0, duration_s);
+        }
+        let r = ui
+            .add(egui::Slider::new(&mut self.playback.seek_s, 0.0..=duration_s).text("position s"));
+        if r.drag_stopped() || (r.changed() && !r.dragged()) {
+            self.backend.send(Command::Seek(self.playback.seek_s));
+        }
+        ui.label(
+            RichText::new(
+                "Seeking back re-runs the stream from its start at full speed (orientations are \
+                 integrated), so it takes a moment in a long recording.",
+            )
+            .small()
+            .weak(),
+        );
     }
 
     fn recording_ui(&mut self, ui: &mut Ui) {

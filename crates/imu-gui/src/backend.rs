@@ -257,6 +257,9 @@ pub struct Batch {
     pub pose: Option<PoseFrame>,
     /// Latest link health, when it changed.
     pub health: Option<LinkHealth>,
+    /// Seeks the stream had when this batch was sent ([`Event::Seeked::epoch`]): a batch
+    /// from before the latest seek shows the old position, and the UI drops it.
+    pub seek_epoch: u64,
 }
 
 impl Batch {
@@ -359,6 +362,14 @@ pub enum Event {
     Seeked {
         /// New stream time, seconds.
         t_s: f64,
+        /// Seeks so far on this worker (each one counts up; see [`Batch::seek_epoch`]).
+        epoch: u64,
+    },
+    /// The stream's length became known after it was opened (a recording's length is found by
+    /// a scan of its timestamps in the background; until then it cannot be seeked by slider).
+    Duration {
+        /// Length in seconds from the start of the stream.
+        duration_s: f64,
     },
     /// A recording reached its end.
     EndOfStream,
@@ -447,6 +458,19 @@ pub trait Feed: Send {
 
     /// Jumps to `t_s` seconds from the start of a replay.
     fn seek(&mut self, t_s: f64) -> Result<(), FeedError>;
+
+    /// Whether a seek is still running (processing without display up to its target); the
+    /// worker keeps stepping a paused stream until it is done.
+    fn seeking(&self) -> bool {
+        false
+    }
+
+    /// The stream's length once it has become known after opening, handed out once
+    /// (`Ok(seconds)`), or why it could not be found. `None`: nothing new (also for sources
+    /// whose length is in [`FeedInfo::duration_s`] from the start).
+    fn take_duration(&mut self) -> Option<Result<f64, FeedError>> {
+        None
+    }
 
     /// Starts collecting data for a calibration.
     fn calibration_start(
@@ -606,6 +630,7 @@ struct Worker {
     calibrating: Option<CalibrationKind>,
     ended: bool,
     paced: bool,
+    seek_epoch: u64,
 }
 
 impl Worker {
@@ -630,6 +655,7 @@ impl Worker {
             calibrating: None,
             ended: false,
             paced: false,
+            seek_epoch: 0,
         }
     }
 
@@ -647,8 +673,11 @@ impl Worker {
 
     fn run(mut self) {
         loop {
-            // Commands first; block briefly only when there is nothing to stream.
-            let idle = self.feed.is_none() || self.ended || self.pace.paused;
+            self.check_duration();
+            // Commands first; block briefly only when there is nothing to stream (a seek in
+            // progress runs on while paused, so the new position shows at once).
+            let seeking = self.feed.as_ref().is_some_and(|f| f.seeking());
+            let idle = self.feed.is_none() || self.ended || (self.pace.paused && !seeking);
             let next = if idle {
                 match self.commands.recv_timeout(Duration::from_millis(50)) {
                     Ok(c) => Some(c),
@@ -724,7 +753,11 @@ impl Worker {
                             self.pace.reanchor(now);
                             self.pending = Batch::default();
                             self.ended = false;
-                            self.emit(Event::Seeked { t_s: now });
+                            self.seek_epoch += 1;
+                            self.emit(Event::Seeked {
+                                t_s: now,
+                                epoch: self.seek_epoch,
+                            });
                         }
                         Err(e) => self.fail(e),
                     }
@@ -755,6 +788,18 @@ impl Worker {
             }
         }
         true
+    }
+
+    /// Passes a newly found stream length on to the UI.
+    fn check_duration(&mut self) {
+        let Some(feed) = self.feed.as_mut() else {
+            return;
+        };
+        match feed.take_duration() {
+            None => {}
+            Some(Ok(duration_s)) => self.emit(Event::Duration { duration_s }),
+            Some(Err(e)) => self.notice(Level::Warning, e.message),
+        }
     }
 
     /// Where the pace restarts after a change: the stream time the feed has reached.
@@ -830,6 +875,7 @@ impl Worker {
             return;
         };
         let pending = &mut self.pending;
+        let was_seeking = feed.seeking();
         let result = guard("reading the source", || {
             feed.poll(
                 target,
@@ -839,6 +885,11 @@ impl Worker {
             )
         });
         let collected = feed.calibration_collected_s();
+        let seek_done = was_seeking && !feed.seeking();
+        if seek_done {
+            // The seek arrived: show the new position at once (a paused stream idles next).
+            self.flush();
+        }
         match result {
             Ok(PollStatus::Running) => {}
             Ok(PollStatus::Waiting) => std::thread::sleep(Duration::from_millis(2)),
@@ -884,7 +935,8 @@ impl Worker {
         if self.pending.is_empty() {
             return;
         }
-        let batch = std::mem::take(&mut self.pending);
+        let mut batch = std::mem::take(&mut self.pending);
+        batch.seek_epoch = self.seek_epoch;
         match self.data.try_send(batch) {
             Ok(()) => (self.repaint)(),
             Err(TrySendError::Full(_)) => {

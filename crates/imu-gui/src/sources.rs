@@ -8,11 +8,13 @@
 //! pipelines) and H3's single-axis correction, plus imu-io's principal-axis fit.
 
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, TryRecvError};
 use std::time::{Duration, Instant};
 
 use imu_core::SampleFlags;
 use imu_core::calib::single_axis::PeakIntegrator;
 use imu_core::chain::Kind;
+use imu_core::pipeline::TimeUnwrapper;
 use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
@@ -48,6 +50,73 @@ pub fn serial_ports() -> Result<Vec<String>, String> {
     imu_io::sources::list_serial_ports()
         .map(|ports| ports.into_iter().map(|(name, _kind)| name).collect())
         .map_err(|e| format!("Cannot list serial ports: {e}"))
+}
+
+/// Length of a recording in seconds: from its earliest to its latest timestamp, found by
+/// reading the file without processing it — the master time of each record in a raw serial
+/// capture (frames decoded by imu-proto, the 32-bit clock unwrapped), the log time of each raw
+/// serial message in MCAP, the time of each CAN frame of a candump log, the `t` column of
+/// imu-csv (also gzip) and the sample time of MCAP files without raw channels. A file that is
+/// corrupt part-way gives the length of its readable part; one without any timestamp is an
+/// error naming the file.
+pub fn recording_duration_s(path: &Path) -> Result<f64, FeedError> {
+    let what = |e: &dyn std::fmt::Display| {
+        FeedError::recoverable(format!(
+            "Cannot find the length of {}: {e}. Seeking by slider is unavailable.",
+            path.display()
+        ))
+    };
+    let mut source = imu_io::sources::open_file(path).map_err(|e| what(&e))?;
+    let mut decoder: imu_proto::FrameDecoder = imu_proto::FrameDecoder::new();
+    let mut clock = TimeUnwrapper::new();
+    let mut span: Option<(f64, f64)> = None;
+    let mut see = |t_s: f64| {
+        if t_s.is_finite() {
+            span = Some(span.map_or((t_s, t_s), |(a, b)| (a.min(t_s), b.max(t_s))));
+        }
+    };
+    loop {
+        match source.next_event(Duration::ZERO) {
+            Ok(Some(event)) => match event {
+                SourceEvent::SerialBytes { t_ns: Some(t), .. } => see(t as f64 * 1e-9),
+                SourceEvent::SerialBytes { t_ns: None, bytes } => decoder.feed_all(
+                    &bytes,
+                    |frame| {
+                        for r in &frame.records {
+                            see(clock.unwrap(r.t_us) as f64 * 1e-6);
+                        }
+                    },
+                    |_| {},
+                ),
+                SourceEvent::Can(f) => see(f.t_us as f64 * 1e-6),
+                SourceEvent::CsvRow(row) => see(row.t_s),
+                SourceEvent::Sample { sample, .. } => see(sample.t_us as f64 * 1e-6),
+                SourceEvent::Idle => {}
+            },
+            Ok(None) => break,
+            // The readable part still has a length; playback reports the corruption itself.
+            Err(_) if span.is_some() => break,
+            Err(e) => return Err(what(&e)),
+        }
+    }
+    match span {
+        Some((first, last)) => Ok(last - first),
+        None => Err(what(&"it holds no timestamp")),
+    }
+}
+
+/// Finds a recording's length in a background thread; the answer arrives on the receiver.
+fn scan_duration(path: &Path) -> Option<Receiver<Result<f64, FeedError>>> {
+    let (tx, rx) = mpsc::channel();
+    let path = path.to_path_buf();
+    std::thread::Builder::new()
+        .name("imu-gui-scan".into())
+        .spawn(move || {
+            // The feed may be gone by the time the scan ends; then nobody needs the answer.
+            let _ = tx.send(recording_duration_s(&path));
+        })
+        .ok()
+        .map(|_| rx)
 }
 
 fn fatal(context: &str, e: impl std::fmt::Display) -> FeedError {
@@ -206,6 +275,8 @@ pub struct ImuIoFeed {
     rates: Vec<(f64, u64, f64)>,
     calib: Option<CalibRun>,
     calib_save_to: PathBuf,
+    /// A recording's length being found in the background.
+    duration_scan: Option<Receiver<Result<f64, FeedError>>>,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -225,6 +296,10 @@ impl ImuIoFeed {
             session,
             info,
         } = open_parts(req)?;
+        let duration_scan = match &req.source {
+            SourceSpec::Replay { path } => scan_duration(path),
+            _ => None,
+        };
         Ok(Self {
             req: req.clone(),
             source,
@@ -241,6 +316,7 @@ impl ImuIoFeed {
             rates: Vec::new(),
             calib: None,
             calib_save_to: PathBuf::new(),
+            duration_scan,
         })
     }
 
@@ -528,6 +604,26 @@ impl Feed for ImuIoFeed {
 
     fn is_recording(&self) -> bool {
         self.recording.is_some()
+    }
+
+    fn seeking(&self) -> bool {
+        self.skip_until_s.is_some()
+    }
+
+    fn take_duration(&mut self) -> Option<Result<f64, FeedError>> {
+        let answer = match self.duration_scan.as_ref()?.try_recv() {
+            Ok(answer) => answer,
+            Err(TryRecvError::Empty) => return None,
+            Err(TryRecvError::Disconnected) => Err(FeedError::recoverable(format!(
+                "The length of {} could not be found (the scan stopped). Seeking by slider is unavailable.",
+                self.info.label
+            ))),
+        };
+        self.duration_scan = None;
+        if let Ok(d) = &answer {
+            self.info.duration_s = Some(*d);
+        }
+        Some(answer)
     }
 
     fn seek(&mut self, t_s: f64) -> Result<(), FeedError> {

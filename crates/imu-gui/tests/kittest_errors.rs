@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{errors, harness, require_external, step_until, temp_dir};
+use common::{connect_sim, errors, harness, record_for, require_external, step_until, temp_dir};
 use egui_kittest::kittest::Queryable;
 use imu_gui::app::SourceKind;
 use imu_gui::backend::RecordingState;
@@ -49,17 +49,7 @@ fn corrupt_recording_is_reported_and_the_app_keeps_running() {
 
     // The app still works: the simulator connects afterwards.
     h.state_mut().notices.clear();
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "rest".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(
-        &mut h,
-        60.0,
-        "simulated samples after the error",
-        true,
-        |a| a.store.samples_received > 10,
-    );
+    connect_sim(&mut h, "rest", 10);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -178,16 +168,7 @@ fn serial_port_that_vanishes_mid_recording_keeps_the_file() {
     step_until(&mut h, 60.0, "samples from the serial port", true, |a| {
         a.store.samples_received > 50
     });
-    h.state_mut().record_path = out.display().to_string();
-    h.step();
-    h.get_by_label("Start recording").click();
-    step_until(&mut h, 30.0, "recording", true, |a| {
-        matches!(a.recording, RecordingState::Recording { .. })
-    });
-    let t = h.state().store.latest_t_s;
-    step_until(&mut h, 60.0, "recorded data", true, |a| {
-        a.store.latest_t_s > t + 1.5
-    });
+    record_for(&mut h, &out, 1.5);
 
     // Pull the plug.
     socat.kill();

@@ -5,10 +5,12 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{harness, step_until, temp_dir};
+use common::{
+    connect_replay, connect_sim, disconnect, harness, record_for, step_until, stop_recording,
+    temp_dir,
+};
 use egui_kittest::kittest::Queryable;
-use imu_gui::app::SourceKind;
-use imu_gui::backend::{CalibrationState, RecordingState};
+use imu_gui::backend::CalibrationState;
 
 #[test]
 fn recording_replays_at_full_speed_seeks_and_pauses() {
@@ -17,38 +19,13 @@ fn recording_replays_at_full_speed_seeks_and_pauses() {
 
     // Make a recording with the simulator first (2 s of stream).
     let mut h = harness();
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "fanuc-exp2".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(&mut h, 60.0, "simulated samples", true, |a| {
-        a.store.samples_received > 10
-    });
-    h.state_mut().record_path = rec.display().to_string();
-    h.step();
-    h.get_by_label("Start recording").click();
-    step_until(&mut h, 30.0, "recording", true, |a| {
-        matches!(a.recording, RecordingState::Recording { .. })
-    });
-    let t = h.state().store.latest_t_s;
-    step_until(&mut h, 60.0, "2 s recorded", true, |a| {
-        a.store.latest_t_s > t + 2.0
-    });
-    h.get_by_label("Stop recording").click();
-    step_until(&mut h, 30.0, "recording finished", true, |a| {
-        matches!(a.recording, RecordingState::Finished { .. })
-    });
-    h.get_by_label("Disconnect").click();
-    step_until(&mut h, 30.0, "disconnect", true, |a| a.connected.is_none());
+    connect_sim(&mut h, "fanuc-exp2", 10);
+    record_for(&mut h, &rec, 2.0);
+    stop_recording(&mut h);
+    disconnect(&mut h);
 
     // Replay it at full speed: it reaches its end quickly.
-    h.state_mut().form.kind = SourceKind::Replay;
-    h.state_mut().form.replay_path = rec.display().to_string();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(&mut h, 30.0, "replay connected", true, |a| {
-        a.connected.is_some()
-    });
+    connect_replay(&mut h, &rec);
     h.get_by_label("full speed").click();
     step_until(&mut h, 60.0, "end of the recording", true, |a| a.ended);
     let end_t = h.state().store.latest_t_s;
@@ -102,13 +79,7 @@ fn bias_calibration_at_rest_is_guided_and_saved() {
     let dir = temp_dir("calib");
     let out = dir.join("cal.toml");
     let mut h = harness();
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "rest".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(&mut h, 60.0, "samples", true, |a| {
-        a.store.samples_received > 20
-    });
+    connect_sim(&mut h, "rest", 20);
     h.state_mut().set_speed(imu_gui::Speed::Max);
     h.state_mut().calibration.rest_s = 2.0;
     h.state_mut().calibration.save_path = out.display().to_string();
@@ -139,11 +110,8 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
     let out = dir.join("axis.toml");
     let mut h = harness();
     // Thesis experiment 1: joint 5 turns 0 → −90 → 0°; module 2 sits on the wrist beyond it.
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "fanuc-exp1".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(&mut h, 60.0, "samples", true, |a| {
+    connect_sim(&mut h, "fanuc-exp1", 0);
+    step_until(&mut h, 60.0, "module 2", true, |a| {
         a.store.active_modules().contains(&2)
     });
     h.state_mut().calibration.axis = true;

@@ -3,10 +3,8 @@
 
 mod common;
 
-use common::{harness, step_until, temp_dir};
+use common::{connect_sim, disconnect, harness, record_for, stop_recording, temp_dir};
 use egui_kittest::kittest::Queryable;
-use imu_gui::app::SourceKind;
-use imu_gui::backend::RecordingState;
 
 #[test]
 fn simulator_values_arrive_and_recording_is_valid_mcap() {
@@ -15,14 +13,7 @@ fn simulator_values_arrive_and_recording_is_valid_mcap() {
 
     let mut h = harness();
     // Choose the simulator and a scenario with a chain.
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "fanuc-exp1".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    h.step();
-    step_until(&mut h, 60.0, "simulated samples", true, |a| {
-        a.store.samples_received > 200
-    });
+    connect_sim(&mut h, "fanuc-exp1", 200);
     let app = h.state();
     assert!(app.connected.is_some());
     assert!(
@@ -47,20 +38,8 @@ fn simulator_values_arrive_and_recording_is_valid_mcap() {
     );
 
     // Record through the UI.
-    h.state_mut().record_path = out.display().to_string();
-    h.step();
-    h.get_by_label("Start recording").click();
-    step_until(&mut h, 30.0, "recording to start", true, |a| {
-        matches!(a.recording, RecordingState::Recording { .. })
-    });
-    let before = h.state().store.latest_t_s;
-    step_until(&mut h, 60.0, "1 s of recorded stream", true, |a| {
-        a.store.latest_t_s > before + 1.0
-    });
-    h.get_by_label("Stop recording").click();
-    step_until(&mut h, 30.0, "recording to finish", true, |a| {
-        matches!(a.recording, RecordingState::Finished { .. })
-    });
+    record_for(&mut h, &out, 1.0);
+    stop_recording(&mut h);
     assert!(
         h.query_by_label_contains("Recording saved").is_some() || !h.state().notices.is_empty()
     );
@@ -90,7 +69,6 @@ fn simulator_values_arrive_and_recording_is_valid_mcap() {
         bytes.len()
     );
 
-    h.get_by_label("Disconnect").click();
-    step_until(&mut h, 30.0, "disconnect", true, |a| a.connected.is_none());
+    disconnect(&mut h);
     let _ = std::fs::remove_dir_all(&dir);
 }

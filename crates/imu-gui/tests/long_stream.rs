@@ -4,9 +4,7 @@
 
 mod common;
 
-use common::{harness, step_until};
-use egui_kittest::kittest::Queryable;
-use imu_gui::app::SourceKind;
+use common::{connect_sim, harness, step_until};
 
 fn rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -17,13 +15,7 @@ fn rss_kib() -> Option<u64> {
 #[test]
 fn history_stays_capped_over_a_long_simulated_stream() {
     let mut h = harness();
-    h.state_mut().form.kind = SourceKind::Sim;
-    h.state_mut().form.scenario = "rest".into();
-    h.step();
-    h.get_by_label("Connect").click();
-    step_until(&mut h, 60.0, "samples", true, |a| {
-        a.store.samples_received > 10
-    });
+    connect_sim(&mut h, "rest", 10);
     // 50× real time: the 60 s scenario takes about a second, with frames drawn all along.
     h.state_mut().set_speed(imu_gui::Speed::Factor(50.0));
     let cap = h.state().store.module_capacity();

@@ -2,11 +2,14 @@
 
 #![allow(dead_code)]
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
 use imu_gui::GuiApp;
-use imu_gui::backend::Level;
+use imu_gui::app::SourceKind;
+use imu_gui::backend::{Level, RecordingState};
 
 /// A harness around a fresh app, large enough for every panel.
 pub fn harness() -> Harness<'static, GuiApp> {
@@ -62,4 +65,57 @@ pub fn errors(app: &GuiApp) -> Vec<String> {
         .filter(|n| n.level == Level::Error)
         .map(|n| n.text.clone())
         .collect()
+}
+
+/// Chooses simulator scenario `scenario` in the connect form, clicks Connect and waits until
+/// more than `min_samples` display samples have arrived.
+pub fn connect_sim(h: &mut Harness<'static, GuiApp>, scenario: &str, min_samples: u64) {
+    h.state_mut().form.kind = SourceKind::Sim;
+    h.state_mut().form.scenario = scenario.into();
+    h.step();
+    h.get_by_label("Connect").click();
+    step_until(h, 60.0, "simulated samples", true, |a| {
+        a.store.samples_received > min_samples
+    });
+}
+
+/// Chooses the recording `path` in the connect form, clicks Connect and waits for the
+/// connection.
+pub fn connect_replay(h: &mut Harness<'static, GuiApp>, path: &Path) {
+    h.state_mut().form.kind = SourceKind::Replay;
+    h.state_mut().form.replay_path = path.display().to_string();
+    h.step();
+    h.get_by_label("Connect").click();
+    step_until(h, 30.0, "the recording to open", true, |a| {
+        a.connected.is_some()
+    });
+}
+
+/// Types `path` into the recording form, clicks Start recording, waits until it runs and then
+/// until `stream_s` more seconds of stream have been recorded.
+pub fn record_for(h: &mut Harness<'static, GuiApp>, path: &Path, stream_s: f64) {
+    h.state_mut().record_path = path.display().to_string();
+    h.step();
+    h.get_by_label("Start recording").click();
+    step_until(h, 30.0, "the recording to start", true, |a| {
+        matches!(a.recording, RecordingState::Recording { .. })
+    });
+    let t = h.state().store.latest_t_s;
+    step_until(h, 60.0, "stream to be recorded", true, |a| {
+        a.store.latest_t_s > t + stream_s
+    });
+}
+
+/// Clicks Stop recording and waits until the file is finished.
+pub fn stop_recording(h: &mut Harness<'static, GuiApp>) {
+    h.get_by_label("Stop recording").click();
+    step_until(h, 30.0, "the recording to finish", true, |a| {
+        matches!(a.recording, RecordingState::Finished { .. })
+    });
+}
+
+/// Clicks Disconnect and waits until the source is closed.
+pub fn disconnect(h: &mut Harness<'static, GuiApp>) {
+    h.get_by_label("Disconnect").click();
+    step_until(h, 30.0, "disconnect", true, |a| a.connected.is_none());
 }
