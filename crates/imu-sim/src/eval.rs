@@ -266,6 +266,24 @@ pub fn calibration_day(
         .collect()
 }
 
+/// Ends the start-of-run bias calibration of every module that is collecting one (the rest is
+/// over); a module whose calibration fails names itself in the error.
+fn finish_rest_calibration(
+    pipes: &mut [ModulePipeline],
+    scenario: &Scenario,
+) -> Result<(), EvalError> {
+    for (p, sensor) in pipes.iter_mut().zip(&scenario.sensors) {
+        if let Some(Err(e)) = p.finish_calibration(&CalibrationCriteria::default()) {
+            return Err(EvalError::Calibration {
+                scenario: scenario.name.clone(),
+                sensor: sensor.name.clone(),
+                message: e.to_string(),
+            });
+        }
+    }
+    Ok(())
+}
+
 fn euler(q: &UnitQuaternion<f64>, axis: EulerAxis) -> f64 {
     let (roll, pitch, yaw) = q.euler_angles();
     match axis {
@@ -393,15 +411,7 @@ fn axis_calibration(
         let t_rec_s = s.t_master_us.saturating_sub(t0_us) as f64 * 1e-6;
         if calibrating && t_rec_s >= start_s {
             calibrating = false;
-            for (p, sensor) in pipes.iter_mut().zip(&cal.sensors) {
-                if let Some(Err(e)) = p.finish_calibration(&CalibrationCriteria::default()) {
-                    return Err(EvalError::Calibration {
-                        scenario: cal.name.clone(),
-                        sensor: sensor.name.clone(),
-                        message: e.to_string(),
-                    });
-                }
-            }
+            finish_rest_calibration(&mut pipes, &cal)?;
         }
         let Ok(clean) = pipes[s.sensor].process_record(&s.record, s.t_master_us) else {
             continue;
@@ -615,15 +625,7 @@ pub fn evaluate_configured(
         let t_rec_s = s.t_master_us.saturating_sub(t0_us) as f64 * 1e-6;
         if calibrating && t_rec_s >= start_s {
             calibrating = false;
-            for (p, sensor) in pipes.iter_mut().zip(&scenario.sensors) {
-                if let Some(Err(e)) = p.finish_calibration(&CalibrationCriteria::default()) {
-                    return Err(EvalError::Calibration {
-                        scenario: scenario.name.clone(),
-                        sensor: sensor.name.clone(),
-                        message: e.to_string(),
-                    });
-                }
-            }
+            finish_rest_calibration(&mut pipes, scenario)?;
         }
         let Ok(clean) = pipes[s.sensor].process_record(&s.record, s.t_master_us) else {
             continue;

@@ -701,6 +701,104 @@ pub const ROBOT_RAMP_FRACTION: f64 = 0.3;
 /// calibration rest of at least this long, s.
 pub const FANUC_REST_S: f64 = 4.0;
 
+/// The Z-Y-X Euler components in table order (Φ yaw, Θ pitch, Ψ roll).
+const ZYX: [EulerAxis; 3] = [EulerAxis::Yaw, EulerAxis::Pitch, EulerAxis::Roll];
+
+/// The one-line description of scenario `name` in [`SCENARIOS`] (empty for a name not there).
+fn description(name: &str) -> String {
+    SCENARIOS
+        .iter()
+        .find(|s| s.0 == name)
+        .map_or_else(String::new, |s| s.1.to_string())
+}
+
+/// A tracked segment carried by sensor `sensor` with the identity mount.
+fn segment(name: impl Into<String>, sensor: usize) -> TrackedSegment {
+    TrackedSegment {
+        name: name.into(),
+        sensor,
+        mount: UnitQuaternion::identity(),
+    }
+}
+
+/// Truth: simulated joint `joint`'s angle, sign +1.
+fn joint_truth(joint: usize) -> Truth {
+    Truth::Joint { joint, sign: 1.0 }
+}
+
+/// A quantity without thesis or commanded rows (our own scenarios).
+fn quantity(label: impl Into<String>, truth: Truth, estimate: Estimate) -> Quantity {
+    Quantity {
+        label: label.into(),
+        truth,
+        estimate,
+        thesis_deg: vec![],
+        commanded_deg: vec![],
+    }
+}
+
+/// A Z-Y-X component of tracked segment `segment`'s rotation from its start pose, estimated and
+/// true.
+fn euler_from_start(label: &str, segment: usize, axis: EulerAxis) -> Quantity {
+    quantity(
+        label,
+        Truth::SegmentFromStart { segment, axis },
+        Estimate::SegmentFromStart { segment, axis },
+    )
+}
+
+impl Scenario {
+    /// What every scenario starts from: `joints` carrying `sensors`, the description from
+    /// [`SCENARIOS`], the thesis network at 100 Hz, and nothing tracked, fused, scored or
+    /// calibrated yet (the scenario functions fill those in).
+    fn base(
+        name: &str,
+        joints: Vec<JointModel>,
+        sensors: Vec<SimSensor>,
+        rest_s: f64,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            name: name.to_string(),
+            description: description(name),
+            chain: ChainModel { joints },
+            sensors,
+            duration_s,
+            rest_s,
+            timing: TimingSpec::thesis(100.0),
+            segments: vec![],
+            joints: vec![],
+            rigid_groups: vec![],
+            table_times_s: vec![],
+            table_offset_s: 0.0,
+            quantities: vec![],
+            calibration_joints: vec![],
+        }
+    }
+
+    /// One of our own scenarios: [`Scenario::base`] with sensor `i` carrying tracked segment `i`
+    /// (named `segment_names[i]`, identity mount) and a table of seven evenly spaced stamps from
+    /// the end of the rest to the end of the run.
+    fn own(
+        name: &str,
+        joints: Vec<JointModel>,
+        sensors: Vec<SimSensor>,
+        segment_names: impl IntoIterator<Item = String>,
+        rest_s: f64,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            segments: segment_names
+                .into_iter()
+                .enumerate()
+                .map(|(i, name)| segment(name, i))
+                .collect(),
+            table_times_s: own_table(duration_s, rest_s),
+            ..Self::base(name, joints, sensors, rest_s, duration_s)
+        }
+    }
+}
+
 fn fanuc_exp(n: usize, rng: &mut Xoshiro256PlusPlus) -> Scenario {
     let e = &EXP[n - 1];
     // The thesis's tables start moving after 1.3–2.6 s; we prepend a rest so that the static
@@ -721,48 +819,75 @@ fn fanuc_exp(n: usize, rng: &mut Xoshiro256PlusPlus) -> Scenario {
             WaypointTable::new(&pts, profile).expect("thesis tables are strictly increasing"),
         );
     }
-    let chain = fanuc_arm(motions);
     let other_day = n >= 6;
     // Same-day experiments: the bias has moved little since calibration (the thesis's same-day
     // drift ≤ 0.08 °/s); other day: 0.1–0.35 °/s (SEED §7).
     let hw = ModuleHardware::thesis(if other_day { 0.25 } else { 0.05 });
     let times: Vec<f64> = e.times.iter().map(|t| t + shift).collect();
     let duration_s = times.last().copied().unwrap_or(10.0) + 1.0;
-    let (sensors, segments, joints, quantities, calibration_joints, rigid_groups);
-    if !other_day {
-        sensors = vec![
+    let sensors = if other_day {
+        vec![
+            thesis_sensor("s2", 2, 6, [0.04, 0.0, -0.05], mount_a(), hw, rng),
+            thesis_sensor("s3", 3, 6, [0.04, 0.05, 0.0], mount_b(), hw, rng),
+        ]
+    } else {
+        vec![
             thesis_sensor("s3", 3, 4, [0.30, 0.0, -0.06], mount_a(), hw, rng),
             thesis_sensor("s2", 2, 6, [0.04, 0.0, -0.05], mount_a(), hw, rng),
-        ];
-        segments = vec![
-            TrackedSegment {
-                name: "forearm".into(),
-                sensor: 0,
-                mount: UnitQuaternion::identity(),
-            },
-            TrackedSegment {
-                name: "wrist".into(),
-                sensor: 1,
-                mount: UnitQuaternion::identity(),
-            },
-        ];
-        // J5 is about −y of the base in the zero pose = +x of sensor frame A.
-        rigid_groups = vec![];
-        joints = vec![TrackedJoint {
-            name: "j5".into(),
-            parent: 0,
-            child: 1,
-            hinge_axis: Some(Vector3::x()),
-        }];
-        let mut q = Vec::new();
-        for (row, &(j, vals)) in e.joints.iter().enumerate() {
+        ]
+    };
+    let base = Scenario {
+        table_times_s: times,
+        table_offset_s: shift,
+        ..Scenario::base(
+            &format!("fanuc-exp{n}"),
+            fanuc_arm(motions).joints,
+            sensors,
+            FANUC_REST_S,
+            duration_s,
+        )
+    };
+    if other_day {
+        // One wrist body carried by both modules; the chain has no joints between them.
+        let labels = ["Φ (yaw)", "Θ (pitch)", "Ψ (roll)"];
+        return Scenario {
+            segments: vec![
+                segment("wrist", 0),
+                TrackedSegment {
+                    mount: mount_a().inverse() * mount_b(),
+                    ..segment("wrist_b", 1)
+                },
+            ],
+            // The wrist carries both modules: the tracker fuses their four gyro axes into one
+            // rate.
+            rigid_groups: vec![vec![0, 1]],
+            quantities: (0..3)
+                .map(|i| Quantity {
+                    thesis_deg: e.sensor_rows[i].to_vec(),
+                    commanded_deg: e.fk_rows[i].to_vec(),
+                    ..euler_from_start(labels[i], 0, ZYX[i])
+                })
+                .collect(),
+            calibration_joints: vec![
+                CalibrationMove::of(2),
+                CalibrationMove::of(3),
+                CalibrationMove {
+                    joint: 0,
+                    hold: vec![(2, 90.0 * DEG)],
+                },
+            ],
+            ..base
+        };
+    }
+    let quantities = e
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(row, &(j, vals))| {
             let (truth, estimate) = match j {
                 // J3 about +x of the forearm sensor frame: roll of the forearm from its start.
                 2 => (
-                    Truth::Joint {
-                        joint: 2,
-                        sign: 1.0,
-                    },
+                    joint_truth(2),
                     Estimate::SegmentFromStart {
                         segment: 0,
                         axis: EulerAxis::Roll,
@@ -779,98 +904,40 @@ fn fanuc_exp(n: usize, rng: &mut Xoshiro256PlusPlus) -> Scenario {
                         axis: EulerAxis::Yaw,
                     },
                 ),
-                _ => (
-                    Truth::Joint {
-                        joint: 4,
-                        sign: 1.0,
-                    },
-                    Estimate::HingeAngle { joint: 0 },
-                ),
+                _ => (joint_truth(4), Estimate::HingeAngle { joint: 0 }),
             };
+            // For exp 3 the joint-1 row is shown as yaw of origin 1 (= −J1); keep the joint
+            // label.
             let sign = if j == 0 { -1.0 } else { 1.0 };
-            q.push(Quantity {
-                label: format!("Joint {}", j + 1),
-                truth,
-                estimate,
+            Quantity {
                 thesis_deg: e.sensor_rows[row].iter().map(|v| v * sign).collect(),
                 commanded_deg: vals.iter().map(|v| v * sign).collect(),
-            });
-        }
-        // For exp 3 the joint-1 row is shown as yaw of origin 1 (= −J1); keep the joint label.
-        quantities = q;
+                ..quantity(format!("Joint {}", j + 1), truth, estimate)
+            }
+        })
+        .collect();
+    Scenario {
+        segments: vec![segment("forearm", 0), segment("wrist", 1)],
+        // J5 is about −y of the base in the zero pose = +x of sensor frame A.
+        joints: vec![TrackedJoint {
+            name: "j5".into(),
+            parent: 0,
+            child: 1,
+            hinge_axis: Some(Vector3::x()),
+        }],
+        quantities,
         // J3 and J5 turn about the sensors' x axes; J1 is turned with J3 at 90°, where it turns
         // about the forearm sensor's y axis (from the start pose it would be about z, which the
         // LPR503AL does not measure).
-        calibration_joints = vec![
+        calibration_joints: vec![
             CalibrationMove::of(2),
             CalibrationMove::of(4),
             CalibrationMove {
                 joint: 0,
                 hold: vec![(2, 90.0 * DEG)],
             },
-        ];
-    } else {
-        sensors = vec![
-            thesis_sensor("s2", 2, 6, [0.04, 0.0, -0.05], mount_a(), hw, rng),
-            thesis_sensor("s3", 3, 6, [0.04, 0.05, 0.0], mount_b(), hw, rng),
-        ];
-        // One wrist body carried by both modules; the chain has no joints between them.
-        segments = vec![
-            TrackedSegment {
-                name: "wrist".into(),
-                sensor: 0,
-                mount: UnitQuaternion::identity(),
-            },
-            TrackedSegment {
-                name: "wrist_b".into(),
-                sensor: 1,
-                mount: mount_a().inverse() * mount_b(),
-            },
-        ];
-        joints = vec![];
-        // The wrist carries both modules: the tracker fuses their four gyro axes into one rate.
-        rigid_groups = vec![vec![0, 1]];
-        let labels = ["Φ (yaw)", "Θ (pitch)", "Ψ (roll)"];
-        let axes = [EulerAxis::Yaw, EulerAxis::Pitch, EulerAxis::Roll];
-        quantities = (0..3)
-            .map(|i| Quantity {
-                label: labels[i].to_string(),
-                truth: Truth::SegmentFromStart {
-                    segment: 0,
-                    axis: axes[i],
-                },
-                estimate: Estimate::SegmentFromStart {
-                    segment: 0,
-                    axis: axes[i],
-                },
-                thesis_deg: e.sensor_rows[i].to_vec(),
-                commanded_deg: e.fk_rows[i].to_vec(),
-            })
-            .collect();
-        calibration_joints = vec![
-            CalibrationMove::of(2),
-            CalibrationMove::of(3),
-            CalibrationMove {
-                joint: 0,
-                hold: vec![(2, 90.0 * DEG)],
-            },
-        ];
-    }
-    Scenario {
-        name: format!("fanuc-exp{n}"),
-        description: SCENARIOS[n - 1].1.to_string(),
-        chain,
-        sensors,
-        duration_s,
-        rest_s: FANUC_REST_S,
-        timing: TimingSpec::thesis(100.0),
-        segments,
-        joints,
-        rigid_groups,
-        table_times_s: times,
-        table_offset_s: shift,
-        quantities,
-        calibration_joints,
+        ],
+        ..base
     }
 }
 
@@ -905,35 +972,21 @@ fn fanuc_fast(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     .expect("increasing");
     let mut s = fanuc_exp(1, rng);
     s.name = "fanuc-fast".into();
-    s.description = SCENARIOS[7].1.to_string();
+    s.description = description(&s.name);
     s.chain.joints[2].motion = JointMotion::Waypoints(j3);
     s.chain.joints[4].motion = JointMotion::Waypoints(j5);
     s.table_times_s = vec![t(0.0), t(0.6), t(1.6), t(2.5), t(3.1), t(6.0)];
     s.duration_s = t(6.0) + 0.5;
     s.quantities = vec![
-        Quantity {
-            label: "Joint 3".into(),
-            truth: Truth::Joint {
-                joint: 2,
-                sign: 1.0,
-            },
-            estimate: Estimate::SegmentFromStart {
+        quantity(
+            "Joint 3",
+            joint_truth(2),
+            Estimate::SegmentFromStart {
                 segment: 0,
                 axis: EulerAxis::Roll,
             },
-            thesis_deg: vec![],
-            commanded_deg: vec![],
-        },
-        Quantity {
-            label: "Joint 5".into(),
-            truth: Truth::Joint {
-                joint: 4,
-                sign: 1.0,
-            },
-            estimate: Estimate::HingeAngle { joint: 0 },
-            thesis_deg: vec![],
-            commanded_deg: vec![],
-        },
+        ),
+        quantity("Joint 5", joint_truth(4), Estimate::HingeAngle { joint: 0 }),
     ];
     s
 }
@@ -979,86 +1032,123 @@ fn own_table(duration_s: f64, rest_s: f64) -> Vec<f64> {
         .collect()
 }
 
+/// A serial chain of hinges standing up from the base (every link frame parallel to the base's
+/// in the zero pose), one module with a 3-axis digital gyro on every link, every joint in random
+/// smooth motion after the rest; tracked: every link, and the hinge between consecutive links.
+struct HingeChain {
+    /// Scenario name.
+    name: &'static str,
+    /// Hinge axis of joint `i` (in its parent's and child's frame): one per link.
+    axes: Vec<Vector3<f64>>,
+    /// Label of link `i` in the sensor (`link_…`) and segment (`seg_…`) names.
+    link_label: fn(usize) -> String,
+    /// Label of joint `i` in the joint name (`h…`).
+    joint_label: fn(usize) -> String,
+    /// Origin of the first joint in the base frame, m.
+    base_origin_m: [f64; 3],
+    /// Origin of every further joint in its parent link's frame, m.
+    link_origin_m: [f64; 3],
+    /// Module position in its link's frame, m.
+    sensor_position_m: [f64; 3],
+    /// Largest angle of each joint's motion, °.
+    amplitude_deg: f64,
+    /// Largest rate of each joint's motion, °/s.
+    rate_dps: f64,
+    /// Rest at the start, s.
+    rest_s: f64,
+    /// Length of the run, s (the motion fades out 1 s before).
+    duration_s: f64,
+    /// Sample rate, Hz.
+    odr_hz: f64,
+}
+
+impl HingeChain {
+    fn build(self, rng: &mut Xoshiro256PlusPlus) -> Scenario {
+        let n = self.axes.len();
+        let hinge = |i: usize| format!("h{}", (self.joint_label)(i));
+        let mut joints_m = Vec::with_capacity(n);
+        let mut sensors = Vec::with_capacity(n);
+        // Motion and misalignment drawn link by link (the order fixes each seed's output).
+        for (i, &axis) in self.axes.iter().enumerate() {
+            let origin = if i == 0 {
+                self.base_origin_m
+            } else {
+                self.link_origin_m
+            };
+            let motion = random(
+                rng,
+                self.amplitude_deg,
+                self.rate_dps,
+                self.rest_s,
+                self.duration_s - 1.0,
+            );
+            joints_m.push(joint(&hinge(i), origin, axis, motion));
+            sensors.push(SimSensor {
+                name: format!("link_{}", (self.link_label)(i)),
+                module_id: i as u8,
+                placement: SensorPlacement {
+                    link: i + 1,
+                    position_m: Vector3::from(self.sensor_position_m),
+                    nominal_mount: UnitQuaternion::identity(),
+                    misalignment: misalignment(rng, 2.0),
+                },
+                hardware: digital_hw(),
+            });
+        }
+        let own = Scenario::own(
+            self.name,
+            joints_m,
+            sensors,
+            (0..n).map(|i| format!("seg_{}", (self.link_label)(i))),
+            self.rest_s,
+            self.duration_s,
+        );
+        Scenario {
+            timing: TimingSpec::thesis(self.odr_hz),
+            joints: (1..n)
+                .map(|i| TrackedJoint {
+                    name: hinge(i),
+                    parent: i - 1,
+                    child: i,
+                    hinge_axis: Some(self.axes[i]),
+                })
+                .collect(),
+            quantities: (1..n)
+                .map(|i| {
+                    quantity(
+                        hinge(i),
+                        joint_truth(i),
+                        Estimate::HingeAngle { joint: i - 1 },
+                    )
+                })
+                .collect(),
+            ..own
+        }
+    }
+}
+
 fn chain5(rng: &mut Xoshiro256PlusPlus) -> Scenario {
-    let rest_s = 3.0;
-    let duration_s = 23.0;
-    let axes = [
-        Vector3::z(),
-        Vector3::y(),
-        Vector3::x(),
-        Vector3::y(),
-        Vector3::x(),
-    ];
-    let names = ["a", "b", "c", "d", "e"];
-    let mut joints_m = Vec::new();
-    let mut sensors = Vec::new();
-    for i in 0..5 {
-        let origin = if i == 0 {
-            [0.0, 0.0, 0.1]
-        } else {
-            [0.0, 0.0, 0.25]
-        };
-        joints_m.push(joint(
-            &format!("h{}", i + 1),
-            origin,
-            axes[i],
-            random(rng, 50.0, 80.0, rest_s, duration_s - 1.0),
-        ));
-        sensors.push(SimSensor {
-            name: format!("link_{}", names[i]),
-            module_id: i as u8,
-            placement: SensorPlacement {
-                link: i + 1,
-                position_m: Vector3::new(0.03, 0.0, 0.12),
-                nominal_mount: UnitQuaternion::identity(),
-                misalignment: misalignment(rng, 2.0),
-            },
-            hardware: digital_hw(),
-        });
+    HingeChain {
+        name: "chain5",
+        axes: vec![
+            Vector3::z(),
+            Vector3::y(),
+            Vector3::x(),
+            Vector3::y(),
+            Vector3::x(),
+        ],
+        link_label: |i| ["a", "b", "c", "d", "e"][i].to_string(),
+        joint_label: |i| (i + 1).to_string(),
+        base_origin_m: [0.0, 0.0, 0.1],
+        link_origin_m: [0.0, 0.0, 0.25],
+        sensor_position_m: [0.03, 0.0, 0.12],
+        amplitude_deg: 50.0,
+        rate_dps: 80.0,
+        rest_s: 3.0,
+        duration_s: 23.0,
+        odr_hz: 100.0,
     }
-    let segments: Vec<TrackedSegment> = (0..5)
-        .map(|i| TrackedSegment {
-            name: format!("seg_{}", names[i]),
-            sensor: i,
-            mount: UnitQuaternion::identity(),
-        })
-        .collect();
-    let joints: Vec<TrackedJoint> = (1..5)
-        .map(|i| TrackedJoint {
-            name: format!("h{}", i + 1),
-            parent: i - 1,
-            child: i,
-            hinge_axis: Some(axes[i]),
-        })
-        .collect();
-    let quantities = (1..5)
-        .map(|i| Quantity {
-            label: format!("h{}", i + 1),
-            truth: Truth::Joint {
-                joint: i,
-                sign: 1.0,
-            },
-            estimate: Estimate::HingeAngle { joint: i - 1 },
-            thesis_deg: vec![],
-            commanded_deg: vec![],
-        })
-        .collect();
-    Scenario {
-        name: "chain5".into(),
-        description: SCENARIOS[8].1.to_string(),
-        chain: ChainModel { joints: joints_m },
-        sensors,
-        duration_s,
-        rest_s,
-        timing: TimingSpec::thesis(100.0),
-        segments,
-        joints,
-        rigid_groups: vec![],
-        table_times_s: own_table(duration_s, rest_s),
-        table_offset_s: 0.0,
-        quantities,
-        calibration_joints: vec![],
-    }
+    .build(rng)
 }
 
 /// Number of modules (and links) of `chain32`: every address the network has (0..=31).
@@ -1075,80 +1165,22 @@ pub const CHAIN32_ODR_HZ: f64 = 1000.0;
 /// 1 kHz; the timing model has no bus load, so this is the chain the GUI and the tracker must keep
 /// up with, not a bus design.)
 fn chain32(rng: &mut Xoshiro256PlusPlus) -> Scenario {
-    let n = CHAIN32_MODULES;
-    let rest_s = 3.0;
-    let duration_s = 30.0;
     let axes = [Vector3::z(), Vector3::y(), Vector3::x()];
-    let axis = |i: usize| axes[i % 3];
-    let mut joints_m = Vec::with_capacity(n);
-    let mut sensors = Vec::with_capacity(n);
-    for i in 0..n {
-        let origin = if i == 0 {
-            [0.0, 0.0, 0.05]
-        } else {
-            [0.0, 0.0, 0.08]
-        };
-        joints_m.push(joint(
-            &format!("h{:02}", i + 1),
-            origin,
-            axis(i),
-            random(rng, 20.0, 30.0, rest_s, duration_s - 1.0),
-        ));
-        sensors.push(SimSensor {
-            name: format!("link_{:02}", i + 1),
-            module_id: i as u8,
-            placement: SensorPlacement {
-                link: i + 1,
-                position_m: Vector3::new(0.02, 0.0, 0.04),
-                nominal_mount: UnitQuaternion::identity(),
-                misalignment: misalignment(rng, 2.0),
-            },
-            hardware: digital_hw(),
-        });
+    HingeChain {
+        name: "chain32",
+        axes: (0..CHAIN32_MODULES).map(|i| axes[i % 3]).collect(),
+        link_label: |i| format!("{:02}", i + 1),
+        joint_label: |i| format!("{:02}", i + 1),
+        base_origin_m: [0.0, 0.0, 0.05],
+        link_origin_m: [0.0, 0.0, 0.08],
+        sensor_position_m: [0.02, 0.0, 0.04],
+        amplitude_deg: 20.0,
+        rate_dps: 30.0,
+        rest_s: 3.0,
+        duration_s: 30.0,
+        odr_hz: CHAIN32_ODR_HZ,
     }
-    let segments = (0..n)
-        .map(|i| TrackedSegment {
-            name: format!("seg_{:02}", i + 1),
-            sensor: i,
-            mount: UnitQuaternion::identity(),
-        })
-        .collect();
-    let joints = (1..n)
-        .map(|i| TrackedJoint {
-            name: format!("h{:02}", i + 1),
-            parent: i - 1,
-            child: i,
-            hinge_axis: Some(axis(i)),
-        })
-        .collect();
-    let quantities = (1..n)
-        .map(|i| Quantity {
-            label: format!("h{:02}", i + 1),
-            truth: Truth::Joint {
-                joint: i,
-                sign: 1.0,
-            },
-            estimate: Estimate::HingeAngle { joint: i - 1 },
-            thesis_deg: vec![],
-            commanded_deg: vec![],
-        })
-        .collect();
-    Scenario {
-        name: "chain32".into(),
-        description: SCENARIOS[9].1.to_string(),
-        chain: ChainModel { joints: joints_m },
-        sensors,
-        duration_s,
-        rest_s,
-        timing: TimingSpec::thesis(CHAIN32_ODR_HZ),
-        segments,
-        joints,
-        rigid_groups: vec![],
-        table_times_s: own_table(duration_s, rest_s),
-        table_offset_s: 0.0,
-        quantities,
-        calibration_joints: vec![],
-    }
+    .build(rng)
 }
 
 fn human_arm(rng: &mut Xoshiro256PlusPlus) -> Scenario {
@@ -1156,174 +1188,82 @@ fn human_arm(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     let duration_s = 25.0;
     let end = duration_s - 1.0;
     // Torso: small sway about z and y; shoulder z-y-x at one point; elbow and wrist hinges.
-    let joints_m = vec![
-        joint(
-            "torso_z",
-            [0.0, 0.0, 1.0],
-            Vector3::z(),
-            random(rng, 10.0, 20.0, rest_s, end),
-        ),
-        joint(
-            "torso_y",
-            [0.0, 0.0, 0.0],
-            Vector3::y(),
-            random(rng, 8.0, 15.0, rest_s, end),
-        ),
-        joint(
-            "shoulder_z",
-            [0.0, -0.18, 0.45],
-            Vector3::z(),
-            random(rng, 40.0, 90.0, rest_s, end),
-        ),
-        joint(
-            "shoulder_y",
-            [0.0, 0.0, 0.0],
-            Vector3::y(),
-            random(rng, 40.0, 90.0, rest_s, end),
-        ),
-        joint(
-            "shoulder_x",
-            [0.0, 0.0, 0.0],
-            Vector3::x(),
-            random(rng, 30.0, 70.0, rest_s, end),
-        ),
-        joint(
-            "elbow",
-            [0.0, 0.0, -0.30],
-            Vector3::y(),
-            random(rng, 50.0, 120.0, rest_s, end),
-        ),
-        joint(
-            "wrist",
-            [0.0, 0.0, -0.26],
-            Vector3::x(),
-            random(rng, 30.0, 90.0, rest_s, end),
-        ),
+    // (name, origin in the parent link, axis, largest angle °, largest rate °/s)
+    let dofs = [
+        ("torso_z", [0.0, 0.0, 1.0], Vector3::z(), 10.0, 20.0),
+        ("torso_y", [0.0, 0.0, 0.0], Vector3::y(), 8.0, 15.0),
+        ("shoulder_z", [0.0, -0.18, 0.45], Vector3::z(), 40.0, 90.0),
+        ("shoulder_y", [0.0, 0.0, 0.0], Vector3::y(), 40.0, 90.0),
+        ("shoulder_x", [0.0, 0.0, 0.0], Vector3::x(), 30.0, 70.0),
+        ("elbow", [0.0, 0.0, -0.30], Vector3::y(), 50.0, 120.0),
+        ("wrist", [0.0, 0.0, -0.26], Vector3::x(), 30.0, 90.0),
     ];
-    let place = |rng: &mut Xoshiro256PlusPlus, link: usize, pos: [f64; 3]| SensorPlacement {
-        link,
-        position_m: Vector3::from(pos),
-        nominal_mount: UnitQuaternion::identity(),
-        misalignment: misalignment(rng, 2.0),
-    };
+    let joints_m = dofs
+        .iter()
+        .map(|&(name, origin, axis, amp_deg, rate_dps)| {
+            joint(
+                name,
+                origin,
+                axis,
+                random(rng, amp_deg, rate_dps, rest_s, end),
+            )
+        })
+        .collect();
     let specs = [
         ("torso", 2, [0.08, 0.0, 0.30]),
         ("upper_arm", 5, [0.04, -0.03, -0.15]),
         ("forearm", 6, [0.03, 0.0, -0.18]),
         ("hand", 7, [0.0, 0.0, -0.08]),
     ];
-    let sensors: Vec<SimSensor> = specs
+    let sensors = specs
         .iter()
         .enumerate()
         .map(|(i, &(name, link, pos))| SimSensor {
             name: format!("imu_{name}"),
             module_id: i as u8,
-            placement: place(rng, link, pos),
+            placement: SensorPlacement {
+                link,
+                position_m: Vector3::from(pos),
+                nominal_mount: UnitQuaternion::identity(),
+                misalignment: misalignment(rng, 2.0),
+            },
             hardware: nine_axis_hw(),
         })
         .collect();
-    let segments = specs
-        .iter()
-        .enumerate()
-        .map(|(i, &(name, _, _))| TrackedSegment {
-            name: name.into(),
-            sensor: i,
-            mount: UnitQuaternion::identity(),
-        })
-        .collect();
-    let joints = vec![
-        TrackedJoint {
-            name: "shoulder".into(),
-            parent: 0,
-            child: 1,
-            hinge_axis: None,
-        },
-        TrackedJoint {
-            name: "elbow".into(),
-            parent: 1,
-            child: 2,
-            hinge_axis: Some(Vector3::y()),
-        },
-        TrackedJoint {
-            name: "wrist".into(),
-            parent: 2,
-            child: 3,
-            hinge_axis: Some(Vector3::x()),
-        },
-    ];
-    let mk = |label: &str, truth: Truth, estimate: Estimate| Quantity {
-        label: label.into(),
-        truth,
-        estimate,
-        thesis_deg: vec![],
-        commanded_deg: vec![],
+    let tracked_joint = |name: &str, parent: usize, hinge_axis| TrackedJoint {
+        name: name.into(),
+        parent,
+        child: parent + 1,
+        hinge_axis,
     };
-    let quantities = vec![
-        mk(
-            "shoulder yaw",
-            Truth::Joint {
-                joint: 2,
-                sign: 1.0,
-            },
-            Estimate::SphericalEuler {
-                joint: 0,
-                axis: EulerAxis::Yaw,
-            },
-        ),
-        mk(
-            "shoulder pitch",
-            Truth::Joint {
-                joint: 3,
-                sign: 1.0,
-            },
-            Estimate::SphericalEuler {
-                joint: 0,
-                axis: EulerAxis::Pitch,
-            },
-        ),
-        mk(
-            "shoulder roll",
-            Truth::Joint {
-                joint: 4,
-                sign: 1.0,
-            },
-            Estimate::SphericalEuler {
-                joint: 0,
-                axis: EulerAxis::Roll,
-            },
-        ),
-        mk(
-            "elbow",
-            Truth::Joint {
-                joint: 5,
-                sign: 1.0,
-            },
-            Estimate::HingeAngle { joint: 1 },
-        ),
-        mk(
-            "wrist",
-            Truth::Joint {
-                joint: 6,
-                sign: 1.0,
-            },
-            Estimate::HingeAngle { joint: 2 },
-        ),
-    ];
+    let shoulder = |label: &str, joint: usize, axis| {
+        quantity(
+            label,
+            joint_truth(joint),
+            Estimate::SphericalEuler { joint: 0, axis },
+        )
+    };
     Scenario {
-        name: "human-arm".into(),
-        description: SCENARIOS[10].1.to_string(),
-        chain: ChainModel { joints: joints_m },
-        sensors,
-        duration_s,
-        rest_s,
-        timing: TimingSpec::thesis(100.0),
-        segments,
-        joints,
-        rigid_groups: vec![],
-        table_times_s: own_table(duration_s, rest_s),
-        table_offset_s: 0.0,
-        quantities,
-        calibration_joints: vec![],
+        joints: vec![
+            tracked_joint("shoulder", 0, None),
+            tracked_joint("elbow", 1, Some(Vector3::y())),
+            tracked_joint("wrist", 2, Some(Vector3::x())),
+        ],
+        quantities: vec![
+            shoulder("shoulder yaw", 2, EulerAxis::Yaw),
+            shoulder("shoulder pitch", 3, EulerAxis::Pitch),
+            shoulder("shoulder roll", 4, EulerAxis::Roll),
+            quantity("elbow", joint_truth(5), Estimate::HingeAngle { joint: 1 }),
+            quantity("wrist", joint_truth(6), Estimate::HingeAngle { joint: 2 }),
+        ],
+        ..Scenario::own(
+            "human-arm",
+            joints_m,
+            sensors,
+            specs.iter().map(|s| s.0.to_string()),
+            rest_s,
+            duration_s,
+        )
     }
 }
 
@@ -1362,43 +1302,19 @@ fn imu9_random(rng: &mut Xoshiro256PlusPlus) -> Scenario {
         },
         hardware: nine_axis_hw(),
     }];
-    let segments = vec![TrackedSegment {
-        name: "body".into(),
-        sensor: 0,
-        mount: UnitQuaternion::identity(),
-    }];
     let labels = ["yaw", "pitch", "roll"];
-    let axes = [EulerAxis::Yaw, EulerAxis::Pitch, EulerAxis::Roll];
-    let quantities = (0..3)
-        .map(|i| Quantity {
-            label: labels[i].into(),
-            truth: Truth::SegmentFromStart {
-                segment: 0,
-                axis: axes[i],
-            },
-            estimate: Estimate::SegmentFromStart {
-                segment: 0,
-                axis: axes[i],
-            },
-            thesis_deg: vec![],
-            commanded_deg: vec![],
-        })
-        .collect();
     Scenario {
-        name: "imu9-random".into(),
-        description: SCENARIOS[11].1.to_string(),
-        chain: ChainModel { joints: joints_m },
-        sensors,
-        duration_s,
-        rest_s,
-        timing: TimingSpec::thesis(100.0),
-        segments,
-        joints: vec![],
-        rigid_groups: vec![],
-        table_times_s: own_table(duration_s, rest_s),
-        table_offset_s: 0.0,
-        quantities,
-        calibration_joints: vec![],
+        quantities: (0..3)
+            .map(|i| euler_from_start(labels[i], 0, ZYX[i]))
+            .collect(),
+        ..Scenario::own(
+            "imu9-random",
+            joints_m,
+            sensors,
+            ["body".to_string()],
+            rest_s,
+            duration_s,
+        )
     }
 }
 
@@ -1408,7 +1324,7 @@ fn rest(rng: &mut Xoshiro256PlusPlus) -> Scenario {
         j.motion = JointMotion::Fixed(0.0);
     }
     s.name = "rest".into();
-    s.description = SCENARIOS[12].1.to_string();
+    s.description = description(&s.name);
     s.duration_s = 60.0;
     s.rest_s = 60.0;
     s.table_times_s.clear();
@@ -1426,6 +1342,10 @@ mod tests {
         for name in scenario_names() {
             let s = Scenario::by_name(name, 1).unwrap();
             assert_eq!(s.name, name);
+            assert_eq!(
+                Some(s.description.as_str()),
+                SCENARIOS.iter().find(|d| d.0 == name).map(|d| d.1)
+            );
             let spec = s.chain_spec().unwrap();
             assert_eq!(spec.segment_count(), s.segments.len());
             assert!(s.chain_toml().contains("[[segment]]"));

@@ -26,6 +26,17 @@ pub struct SimOptions {
     pub day: Day,
 }
 
+impl SimOptions {
+    /// The default options ([`SimOptions::default`]: seed 1, experiment day) for a run of
+    /// `duration_s` seconds.
+    pub fn seconds(duration_s: f64) -> Self {
+        Self {
+            duration_s: Some(duration_s),
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for SimOptions {
     fn default() -> Self {
         Self {

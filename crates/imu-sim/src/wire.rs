@@ -136,14 +136,7 @@ mod tests {
     #[test]
     fn frames_decode_back_to_the_records() {
         let sc = Scenario::by_name("fanuc-exp1", 0).unwrap();
-        let sim = Simulation::new(
-            &sc,
-            SimOptions {
-                duration_s: Some(2.0),
-                ..SimOptions::default()
-            },
-        )
-        .unwrap();
+        let sim = Simulation::new(&sc, SimOptions::seconds(2.0)).unwrap();
         let mut framer = MasterFramer::new(10_000);
         let mut bytes = Vec::new();
         let mut sent = Vec::new();

@@ -181,16 +181,10 @@ fn fast_motion_saturates_the_one_x_output() {
 #[test]
 fn nine_axis_modules_carry_a_magnetometer_and_three_gyro_axes() {
     let sc = Scenario::by_name("imu9-random", 0).unwrap();
-    let s = Simulation::new(
-        &sc,
-        SimOptions {
-            duration_s: Some(1.0),
-            ..SimOptions::default()
-        },
-    )
-    .unwrap()
-    .next()
-    .unwrap();
+    let s = Simulation::new(&sc, SimOptions::seconds(1.0))
+        .unwrap()
+        .next()
+        .unwrap();
     assert!(matches!(s.record.gyro, Some(GyroRaw::Digital3(_))));
     assert!(s.record.mag.is_some());
     assert!(s.si.mag.iter().all(|m| m.is_finite()));
@@ -200,31 +194,17 @@ fn nine_axis_modules_carry_a_magnetometer_and_three_gyro_axes() {
 #[test]
 fn misalignment_is_two_degrees_and_in_the_truth() {
     let sc = Scenario::by_name("fanuc-exp1", 9).unwrap();
-    let s = Simulation::new(
-        &sc,
-        SimOptions {
-            duration_s: Some(0.1),
-            ..SimOptions::default()
-        },
-    )
-    .unwrap()
-    .next()
-    .unwrap();
+    let s = Simulation::new(&sc, SimOptions::seconds(0.1))
+        .unwrap()
+        .next()
+        .unwrap();
     let p = &sc.sensors[s.sensor].placement;
     assert!((p.misalignment.angle().to_degrees() - 2.0).abs() < 1e-9);
     // The truth is the misaligned sensor; the segment frame is the nominal one.
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        s.truth.q_world_sensor[0],
-        s.truth.q_world_sensor[1],
-        s.truth.q_world_sensor[2],
-        s.truth.q_world_sensor[3],
-    ));
-    let seg = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        s.truth.q_world_segment[0],
-        s.truth.q_world_segment[1],
-        s.truth.q_world_segment[2],
-        s.truth.q_world_segment[3],
-    ));
+    let quat = |q: [f64; 4]| {
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+    };
+    let (q, seg) = (quat(s.truth.q_world_sensor), quat(s.truth.q_world_segment));
     assert!(((seg.inverse() * q).angle().to_degrees() - 2.0).abs() < 1e-6);
 }
 
@@ -280,15 +260,7 @@ fn chain32_carries_32_modules_sampled_at_1_khz() {
     // Half a second: ~500 samples from every module, 1 ms apart on its own clock (0.5 % clock
     // spread, 1 in 2000 dropped), each with three gyro axes.
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); 32];
-    for s in Simulation::new(
-        &sc,
-        SimOptions {
-            duration_s: Some(0.5),
-            ..SimOptions::default()
-        },
-    )
-    .unwrap()
-    {
+    for s in Simulation::new(&sc, SimOptions::seconds(0.5)).unwrap() {
         assert!(matches!(s.record.gyro, Some(GyroRaw::Digital3(_))));
         assert_eq!(usize::from(s.record.module.get()), s.sensor);
         times[s.sensor].push(s.truth.t_s);
