@@ -5,21 +5,8 @@
 mod real_common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use real_common::{Table, assert_same_rows, bin, fixture, percentile, tmp};
-
-/// Runs the binary, asserts success without a panic; returns (stdout, stderr).
-fn run_ok(args: &[&std::ffi::OsStr]) -> (String, String) {
-    let o = Command::new(bin())
-        .args(args)
-        .output()
-        .expect("run imu-cli");
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "imu-cli {args:?} failed: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    (String::from_utf8_lossy(&o.stdout).into_owned(), err)
-}
+use real_common::{Table, assert_same_rows, fixture, ok_output as run_ok, percentile, tmp};
 
 /// Simulates `scenario` for `seconds` into `dir/NAME.csv`; returns the recording, its chain and
 /// the chain with every `axis =` line removed.

@@ -61,14 +61,6 @@ fn signal(child: &Child, sig: &str) {
     assert!(st.success());
 }
 
-fn csv(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
-
 #[test]
 fn record_from_a_pty_equals_replaying_the_capture() {
     let d = tmp("pty");
@@ -160,23 +152,9 @@ fn record_from_a_pty_equals_replaying_the_capture() {
     );
     let a = d.join("a.csv");
     let b = d.join("b.csv");
-    ok(&[
-        "replay",
-        cap.to_str().unwrap(),
-        "--chain",
-        chain,
-        "--scenario",
-        "fanuc-exp2",
-        "--out",
-        a.to_str().unwrap(),
-    ]);
-    ok(&[
-        "replay",
-        rec.to_str().unwrap(),
-        "--out",
-        b.to_str().unwrap(),
-    ]);
-    let (ra, rb) = (csv(&a), csv(&b));
+    replay_to(&cap, &a, &["--chain", chain, "--scenario", "fanuc-exp2"]);
+    replay_to(&rec, &b, &[]);
+    let (ra, rb) = (lines(&a), lines(&b));
     assert!(ra.len() > 700, "{}", ra.len());
     assert_same(
         &ra,
@@ -226,13 +204,8 @@ fn killed_recorder_loses_at_most_the_last_second() {
     let dur: f64 = line.split_whitespace().nth(3).unwrap().parse().unwrap();
     assert!(dur >= 1.4, "only {dur} s survived: {info}");
     let est = d.join("est.csv");
-    ok(&[
-        "replay",
-        rec.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ]);
-    assert!(csv(&est).len() > 100);
+    replay_to(&rec, &est, &[]);
+    assert!(lines(&est).len() > 100);
     if let Some(report) = validate_mcap(&rec, true) {
         assert!(
             report["topics"]["/raw/serial"].as_u64().unwrap() >= 140,
@@ -275,15 +248,18 @@ fn record_from_the_simulator_with_duration() {
     }
 }
 
+/// `imu-cli record FLAG SOURCE --out OUT`, asserted to fail with one clear error; returns stderr.
+fn record_fails(flag: &str, source: &str, out: &Path) -> String {
+    fails(&["record", flag, source, "--out", out.to_str().unwrap()])
+}
+
 #[test]
 fn port_errors_are_clear() {
-    let e = fails(&[
-        "record",
+    let e = record_fails(
         "--serial",
         "/dev/imu-cli-no-such-port",
-        "--out",
-        "/tmp/imu-cli-never.mcap",
-    ]);
+        Path::new("/tmp/imu-cli-never.mcap"),
+    );
     assert!(
         e.contains("serial port /dev/imu-cli-no-such-port: no such port"),
         "{e}"
@@ -292,13 +268,11 @@ fn port_errors_are_clear() {
         !Path::new("/tmp/imu-cli-never.mcap").exists(),
         "no output file for a port that never opened"
     );
-    let e = fails(&[
-        "record",
+    let e = record_fails(
         "--serial",
         "/dev/null",
-        "--out",
-        "/tmp/imu-cli-never2.mcap",
-    ]);
+        Path::new("/tmp/imu-cli-never2.mcap"),
+    );
     assert!(e.contains("serial port /dev/null"), "{e}");
     // Forbidden: only testable without root (root may open anything).
     let d = tmp("forbidden");
@@ -313,37 +287,13 @@ fn port_errors_are_clear() {
         let real = std::fs::canonicalize(&pty.output).unwrap();
         std::fs::set_permissions(&real, std::fs::Permissions::from_mode(0o000)).unwrap();
         let port = pty.output.to_str().unwrap();
-        let e = fails(&[
-            "record",
-            "--serial",
-            port,
-            "--out",
-            d.join("f.mcap").to_str().unwrap(),
-        ]);
+        let e = record_fails("--serial", port, &d.join("f.mcap"));
         assert!(e.contains("permission denied"), "{e}");
     }
-    let e = fails(&[
-        "record",
-        "--can",
-        "imu-cli-no-such-if0",
-        "--out",
-        d.join("x.mcap").to_str().unwrap(),
-    ]);
+    let e = record_fails("--can", "imu-cli-no-such-if0", &d.join("x.mcap"));
     assert!(e.contains("CAN interface imu-cli-no-such-if0"), "{e}");
-    let e = fails(&[
-        "record",
-        "--sim",
-        "no-such-scenario",
-        "--out",
-        d.join("x.mcap").to_str().unwrap(),
-    ]);
+    let e = record_fails("--sim", "no-such-scenario", &d.join("x.mcap"));
     assert!(e.contains("unknown scenario `no-such-scenario`"), "{e}");
-    let e = fails(&[
-        "record",
-        "--sim",
-        "chain5",
-        "--out",
-        d.join("x.csv").to_str().unwrap(),
-    ]);
+    let e = record_fails("--sim", "chain5", &d.join("x.csv"));
     assert!(e.contains("must end in .mcap"), "{e}");
 }

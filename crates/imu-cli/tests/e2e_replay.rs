@@ -7,14 +7,6 @@ use std::process::{Command, Stdio};
 
 use common::*;
 
-fn csv_rows(path: &std::path::Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
-
 #[test]
 fn replay_of_every_format_agrees_and_mcap_is_valid() {
     let d = tmp("formats");
@@ -23,17 +15,12 @@ fn replay_of_every_format_agrees_and_mcap_is_valid() {
     let chain = chain.to_str().unwrap();
     // .bin → estimates CSV.
     let a = d.join("a.csv");
-    ok(&[
-        "replay",
-        bin_path.to_str().unwrap(),
-        "--chain",
-        chain,
-        "--scenario",
-        "fanuc-exp1",
-        "--out",
-        a.to_str().unwrap(),
-    ]);
-    let rows_a = csv_rows(&a);
+    replay_to(
+        &bin_path,
+        &a,
+        &["--chain", chain, "--scenario", "fanuc-exp1"],
+    );
+    let rows_a = lines(&a);
     assert!(rows_a.len() > 1000, "{}", rows_a.len());
     assert!(
         rows_a[0].starts_with("t,s3.quat_w,s3.quat_x,s3.quat_y,s3.quat_z,s2.quat_w"),
@@ -43,21 +30,16 @@ fn replay_of_every_format_agrees_and_mcap_is_valid() {
     assert!(rows_a[0].contains(",j5.angle"), "{}", rows_a[0]);
     // .bin → MCAP with pipeline outputs, then MCAP → CSV: the same estimates.
     let m = d.join("out.mcap");
-    ok(&[
-        "replay",
-        bin_path.to_str().unwrap(),
-        "--chain",
-        chain,
-        "--scenario",
-        "fanuc-exp1",
-        "--out",
-        m.to_str().unwrap(),
-    ]);
+    replay_to(
+        &bin_path,
+        &m,
+        &["--chain", chain, "--scenario", "fanuc-exp1"],
+    );
     let b = d.join("b.csv");
-    ok(&["replay", m.to_str().unwrap(), "--out", b.to_str().unwrap()]);
+    replay_to(&m, &b, &[]);
     assert_same(
         &rows_a,
-        &csv_rows(&b),
+        &lines(&b),
         "replaying the MCAP (its raw bytes) must equal replaying the capture",
     );
     let info = ok(&["info", m.to_str().unwrap()]);
@@ -102,13 +84,8 @@ fn replay_of_every_format_agrees_and_mcap_is_valid() {
     let info = ok(&["info", cut.to_str().unwrap()]);
     assert!(info.contains("TRUNCATED"), "{info}");
     let c = d.join("c.csv");
-    ok(&[
-        "replay",
-        cut.to_str().unwrap(),
-        "--out",
-        c.to_str().unwrap(),
-    ]);
-    let rows_c = csv_rows(&c);
+    replay_to(&cut, &c, &[]);
+    let rows_c = lines(&c);
     assert!(
         rows_c.len() > 100 && rows_c.len() < rows_a.len(),
         "{}",
@@ -132,17 +109,8 @@ fn candump_round_trip_through_python_can() {
     let chain = simulate("fanuc-exp2", 6.0, &log);
     let chain = chain.to_str().unwrap();
     let a = d.join("a.csv");
-    ok(&[
-        "replay",
-        log.to_str().unwrap(),
-        "--chain",
-        chain,
-        "--scenario",
-        "fanuc-exp2",
-        "--out",
-        a.to_str().unwrap(),
-    ]);
-    assert!(csv_rows(&a).len() > 500);
+    replay_to(&log, &a, &["--chain", chain, "--scenario", "fanuc-exp2"]);
+    assert!(lines(&a).len() > 500);
     let Some(py) = python_with(&["can"]) else {
         return;
     };
@@ -165,26 +133,13 @@ fn candump_round_trip_through_python_can() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let n: usize = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
-    let lines = std::fs::read_to_string(&log)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .count();
-    assert_eq!(n, lines, "python-can parsed every line of our log");
+    let log_lines = lines(&log).iter().filter(|l| !l.trim().is_empty()).count();
+    assert_eq!(n, log_lines, "python-can parsed every line of our log");
     let b = d.join("b.csv");
-    ok(&[
-        "replay",
-        theirs.to_str().unwrap(),
-        "--chain",
-        chain,
-        "--scenario",
-        "fanuc-exp2",
-        "--out",
-        b.to_str().unwrap(),
-    ]);
+    replay_to(&theirs, &b, &["--chain", chain, "--scenario", "fanuc-exp2"]);
     assert_same(
-        &csv_rows(&a),
-        &csv_rows(&b),
+        &lines(&a),
+        &lines(&b),
         "python-can's log replays exactly like ours",
     );
 }
@@ -212,7 +167,7 @@ fn shared_recordings_replay() {
             args.extend(["--chain", knee.to_str().unwrap()]);
         }
         let stdout = ok(&args);
-        let rows = csv_rows(&out);
+        let rows = lines(&out);
         let input_rows = {
             let r = flate2::read::GzDecoder::new(std::fs::File::open(&p).unwrap());
             BufReader::new(r)
@@ -277,19 +232,27 @@ fn bad_inputs_give_one_clear_error() {
         e.contains("short.csv:3 (byte ") && e.contains("2 fields, the header has 3"),
         "{e}"
     );
+    // Replaying `input` with the chain `toml` (written to `name`) fails; returns stderr.
+    let chain_fails = |input: &std::path::Path, name: &str, toml: &str| {
+        std::fs::write(p(name), toml).unwrap();
+        fails(&[
+            "replay",
+            input.to_str().unwrap(),
+            "--chain",
+            p(name).to_str().unwrap(),
+        ])
+    };
     // A chain that names a sensor the recording lacks.
     std::fs::write(
         p("ok.csv"),
         "t,a.gyr_x,a.gyr_y,a.gyr_z\n0,0,0,0\n0.1,0,0,0\n",
     )
     .unwrap();
-    std::fs::write(p("chain.toml"), "[[segment]]\nname = \"upper\"\nsensor = \"a\"\n\n[[segment]]\nname = \"lower\"\nsensor = \"b\"\n").unwrap();
-    let e = fails(&[
-        "replay",
-        p("ok.csv").to_str().unwrap(),
-        "--chain",
-        p("chain.toml").to_str().unwrap(),
-    ]);
+    let e = chain_fails(
+        &p("ok.csv"),
+        "chain.toml",
+        "[[segment]]\nname = \"upper\"\nsensor = \"a\"\n\n[[segment]]\nname = \"lower\"\nsensor = \"b\"\n",
+    );
     assert!(
         e.contains(
             "chain.toml: segment 'lower' uses sensor 'b', which the recording lacks (it has: a)"
@@ -297,32 +260,20 @@ fn bad_inputs_give_one_clear_error() {
         "{e}"
     );
     // A chain file with a typo names line and key.
-    std::fs::write(
-        p("typo.toml"),
+    let e = chain_fails(
+        &p("ok.csv"),
+        "typo.toml",
         "[[segment]]\nname = \"upper\"\nsnesor = \"a\"\n",
-    )
-    .unwrap();
-    let e = fails(&[
-        "replay",
-        p("ok.csv").to_str().unwrap(),
-        "--chain",
-        p("typo.toml").to_str().unwrap(),
-    ]);
+    );
     assert!(e.contains("typo.toml:3: key 'snesor'"), "{e}");
     // Raw data with a chain naming a module that never sends.
     let cap = p("cap.bin");
     simulate("fanuc-exp1", 3.0, &cap);
-    std::fs::write(
-        p("raw_chain.toml"),
+    let e = chain_fails(
+        &cap,
+        "raw_chain.toml",
         "[[segment]]\nname = \"x\"\nsensor = \"m9\"\n",
-    )
-    .unwrap();
-    let e = fails(&[
-        "replay",
-        cap.to_str().unwrap(),
-        "--chain",
-        p("raw_chain.toml").to_str().unwrap(),
-    ]);
+    );
     assert!(
         e.contains("uses sensor 'm9', which the recording lacks (it has: m3, m2)"),
         "{e}"
@@ -353,13 +304,7 @@ fn bad_inputs_give_one_clear_error() {
     let e = fails(&["info", p("junk.mcap").to_str().unwrap()]);
     assert!(e.contains("junk.mcap: corrupt MCAP near byte"), "{e}");
     let m = p("good.mcap");
-    ok(&[
-        "replay",
-        cap.to_str().unwrap(),
-        "--out",
-        m.to_str().unwrap(),
-        "-q",
-    ]);
+    replay_to(&cap, &m, &["-q"]);
     let mut bytes = std::fs::read(&m).unwrap();
     let at = bytes.len() / 3;
     bytes[at] ^= 0x5A;
@@ -491,26 +436,40 @@ fn calibrate_writes_bias_and_axis_that_replay_accepts() {
         ));
     }
     std::fs::write(d.join("cal.csv"), text).unwrap();
-    std::fs::write(
-        d.join("c.toml"),
-        "[[segment]]\nname = \"base\"\nsensor = \"p\"\n\n[[segment]]\nname = \"link\"\nsensor = \"s\"\n\n[[joint]]\nname = \"hinge\"\nparent = \"base\"\nchild = \"link\"\nkind = \"hinge\"\n",
-    )
-    .unwrap();
+    // A hinge between the segments of `p` and `s`, with `axis_line` (if any) in its table.
+    let chain = |name: &str, axis_line: &str| {
+        let path = d.join(name);
+        std::fs::write(
+            &path,
+            format!(
+                "[[segment]]\nname = \"base\"\nsensor = \"p\"\n\n[[segment]]\nname = \"link\"\nsensor = \"s\"\n\n[[joint]]\nname = \"hinge\"\nparent = \"base\"\nchild = \"link\"\nkind = \"hinge\"\n{axis_line}"
+            ),
+        )
+        .unwrap();
+        path
+    };
+    // `calibrate` over the rest and the move with `chain`, into `out`; returns the file's text
+    // and its parse.
+    let calibrate = |chain: &std::path::Path, out: &std::path::Path| {
+        ok(&[
+            "calibrate",
+            d.join("cal.csv").to_str().unwrap(),
+            "--rest",
+            "0:2.5",
+            "--move",
+            "3.1:4.9",
+            "--chain",
+            chain.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let text = std::fs::read_to_string(out).unwrap();
+        let cal = imu_io::calibration::CalibrationFile::parse(out, &text).unwrap();
+        (text, cal)
+    };
+    let c = chain("c.toml", "");
     let out = d.join("cal.toml");
-    ok(&[
-        "calibrate",
-        d.join("cal.csv").to_str().unwrap(),
-        "--rest",
-        "0:2.5",
-        "--move",
-        "3.1:4.9",
-        "--chain",
-        d.join("c.toml").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let text = std::fs::read_to_string(&out).unwrap();
-    let cal = imu_io::calibration::CalibrationFile::parse(&out, &text).unwrap();
+    let (text, cal) = calibrate(&c, &out);
     let s = cal.sensor["s"];
     for (got, want) in s.gyr_bias_rad_s.iter().zip(bias) {
         assert!((got - want as f32).abs() < 1e-3, "{text}");
@@ -518,46 +477,36 @@ fn calibrate_writes_bias_and_axis_that_replay_accepts() {
     let axis = cal.joint["hinge"].axis;
     assert!(axis[1] > 0.999, "{text}");
     let est = d.join("est.csv");
-    ok(&[
-        "replay",
-        d.join("cal.csv").to_str().unwrap(),
-        "--chain",
-        d.join("c.toml").to_str().unwrap(),
-        "--calibration",
-        out.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ]);
-    let last = csv_rows(&est).last().unwrap().clone();
-    let header = csv_rows(&est)[0].clone();
-    let col = header.split(',').position(|c| c == "hinge.angle").unwrap();
-    let angle: f64 = last.split(',').nth(col).unwrap().parse().unwrap();
+    replay_to(
+        &d.join("cal.csv"),
+        &est,
+        &[
+            "--chain",
+            c.to_str().unwrap(),
+            "--calibration",
+            out.to_str().unwrap(),
+        ],
+    );
+    let rows = lines(&est);
+    let col = rows[0].split(',').position(|c| c == "hinge.angle").unwrap();
+    let angle: f64 = rows
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(col)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(
         (angle - 2.0).abs() < 0.1,
         "2 s at 1 rad/s about the calibrated axis: {angle}"
     );
     // With the hinge axis declared (segment x) the move yields the sensor's mount instead:
     // the measured axis (sensor y) must map onto segment x.
-    std::fs::write(
-        d.join("c2.toml"),
-        "[[segment]]\nname = \"base\"\nsensor = \"p\"\n\n[[segment]]\nname = \"link\"\nsensor = \"s\"\n\n[[joint]]\nname = \"hinge\"\nparent = \"base\"\nchild = \"link\"\nkind = \"hinge\"\naxis = [1.0, 0.0, 0.0]\n",
-    )
-    .unwrap();
-    let out2 = d.join("cal2.toml");
-    ok(&[
-        "calibrate",
-        d.join("cal.csv").to_str().unwrap(),
-        "--rest",
-        "0:2.5",
-        "--move",
-        "3.1:4.9",
-        "--chain",
-        d.join("c2.toml").to_str().unwrap(),
-        "--out",
-        out2.to_str().unwrap(),
-    ]);
-    let text2 = std::fs::read_to_string(&out2).unwrap();
-    let cal2 = imu_io::calibration::CalibrationFile::parse(&out2, &text2).unwrap();
+    let (text2, cal2) = calibrate(
+        &chain("c2.toml", "axis = [1.0, 0.0, 0.0]\n"),
+        &d.join("cal2.toml"),
+    );
     let m = cal2.sensor["s"].mount.expect("mount from the move");
     let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
         m[0], m[1], m[2], m[3],

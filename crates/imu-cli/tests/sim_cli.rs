@@ -1,30 +1,8 @@
 //! End-to-end tests of `imu-cli simulate` and `imu-cli eval`, running the real binary.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn imu_cli(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_imu-cli"))
-        .args(args)
-        .output()
-        .expect("run imu-cli")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = imu_cli(args);
-    assert!(
-        out.status.success(),
-        "imu-cli {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).expect("utf-8 output")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("imu-cli-sim-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
-}
+use common::{ok, run, tmp};
 
 #[test]
 fn list_names_every_scenario() {
@@ -39,7 +17,7 @@ fn list_names_every_scenario() {
 
 #[test]
 fn simulate_writes_every_format_and_they_read_back() {
-    let dir = temp_dir("formats");
+    let dir = tmp("formats");
     let p = |ext: &str| dir.join(format!("exp1.{ext}"));
     for ext in ["bin", "log", "csv", "csv.gz", "mcap"] {
         let out = p(ext);
@@ -127,7 +105,7 @@ fn simulate_writes_every_format_and_they_read_back() {
 
 #[test]
 fn simulate_is_reproducible_by_seed() {
-    let dir = temp_dir("seed");
+    let dir = tmp("seed");
     let run = |seed: &str, name: &str| {
         let out = dir.join(name);
         ok(&[
@@ -151,7 +129,7 @@ fn simulate_is_reproducible_by_seed() {
 
 #[test]
 fn simulate_refuses_bad_input_with_a_clear_message() {
-    let out = imu_cli(&[
+    let out = run(&[
         "simulate",
         "--scenario",
         "no-such-robot",
@@ -164,10 +142,10 @@ fn simulate_refuses_bad_input_with_a_clear_message() {
         err.contains("no-such-robot") && err.contains("fanuc-exp1"),
         "{err}"
     );
-    let out = imu_cli(&["simulate", "--scenario", "rest", "--out", "/tmp/x.xyz"]);
+    let out = run(&["simulate", "--scenario", "rest", "--out", "/tmp/x.xyz"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("x.xyz"));
-    let out = imu_cli(&[
+    let out = run(&[
         "simulate",
         "--scenario",
         "rest",
@@ -218,7 +196,7 @@ fn eval_prints_a_thesis_shaped_table() {
 
 #[test]
 fn chain32_simulates_at_1_khz_and_a_short_piece_replays() {
-    let dir = temp_dir("chain32");
+    let dir = tmp("chain32");
     let (bin, chain, est) = (
         dir.join("c32.bin"),
         dir.join("c32.chain.toml"),
@@ -229,7 +207,7 @@ fn chain32_simulates_at_1_khz_and_a_short_piece_replays() {
         chain.to_str().unwrap(),
         est.to_str().unwrap(),
     );
-    let sim = imu_cli(&[
+    let sim = run(&[
         "simulate",
         "--scenario",
         "chain32",

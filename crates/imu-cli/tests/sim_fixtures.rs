@@ -1,11 +1,10 @@
 //! The simulator-made fixtures are what their documented command produces (fixtures/README.md).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use std::path::Path;
+
+use common::{ok, root, tmp};
 
 /// The fixtures and the arguments that regenerate them (after `simulate`).
 const FIXTURES: &[(&str, &[&str])] = &[
@@ -60,28 +59,20 @@ fn mcap_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
 
 #[test]
 fn fixtures_match_their_regenerating_command() {
-    let dir = std::env::temp_dir().join(format!("imu-cli-sim-fixtures-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmp("sim-fixtures");
     for (name, args) in FIXTURES {
         let committed = root().join("fixtures").join(name);
         let fresh = dir.join(name);
         let chain = dir.join(format!("{name}.chain.toml"));
-        let out = Command::new(env!("CARGO_BIN_EXE_imu-cli"))
-            .arg("simulate")
-            .args(*args)
-            .args([
-                "--out",
-                fresh.to_str().unwrap(),
-                "--chain-out",
-                chain.to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let mut cmd = vec!["simulate"];
+        cmd.extend_from_slice(args);
+        cmd.extend([
+            "--out",
+            fresh.to_str().unwrap(),
+            "--chain-out",
+            chain.to_str().unwrap(),
+        ]);
+        ok(&cmd);
         let hint = format!(
             "fixtures/{name} is stale: regenerate it with the command in fixtures/README.md"
         );

@@ -1,6 +1,8 @@
 //! Helpers for the end-to-end tests: the real binary, temporary folders, outside tools.
 #![allow(dead_code)]
 
+use std::ffi::OsStr;
+use std::fmt::Debug;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -22,25 +24,31 @@ pub fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// Runs the binary.
-pub fn run(args: &[&str]) -> Output {
+/// Runs the binary with `args` (`&str`, `&OsStr`, paths…).
+pub fn run<S: AsRef<OsStr>>(args: &[S]) -> Output {
     Command::new(bin())
         .args(args)
         .output()
         .expect("run imu-cli")
 }
 
-/// Runs the binary and asserts success; returns stdout.
-pub fn ok(args: &[&str]) -> String {
+/// Runs the binary and asserts success without a panic; returns stdout and stderr.
+pub fn ok_output<S: AsRef<OsStr> + Debug>(args: &[S]) -> (String, String) {
     let o = run(args);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "imu-cli {args:?} failed: {err}");
     assert!(!err.contains("panicked"), "{err}");
-    String::from_utf8_lossy(&o.stdout).into_owned()
+    (String::from_utf8_lossy(&o.stdout).into_owned(), err)
 }
 
-/// Runs the binary, asserts failure without a panic, returns stderr.
-pub fn fails(args: &[&str]) -> String {
+/// Runs the binary and asserts success without a panic; returns stdout.
+pub fn ok<S: AsRef<OsStr> + Debug>(args: &[S]) -> String {
+    ok_output(args).0
+}
+
+/// Runs the binary, asserts failure without a panic and with exactly one `imu-cli: error:`
+/// line; returns stderr.
+pub fn fails<S: AsRef<OsStr> + Debug>(args: &[S]) -> String {
     let o = run(args);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
@@ -56,6 +64,27 @@ pub fn fails(args: &[&str]) -> String {
         "{err}"
     );
     err
+}
+
+/// `imu-cli replay INPUT --out OUT EXTRA...`, asserted to succeed; returns stdout.
+pub fn replay_to(input: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "replay",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
+/// The lines of a text file (a CSV: header first).
+pub fn lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .map(str::to_string)
+        .collect()
 }
 
 /// Whether CI demands the outside tools (`IMU_REQUIRE_EXTERNAL=1`).

@@ -7,28 +7,20 @@
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-/// The binary under test.
-pub fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_imu-cli")
-}
+// The process helpers (the binary, temporary folders, running it) are the end-to-end tests'.
+#[path = "../common/mod.rs"]
+mod common;
+#[allow(unused_imports)] // each test file uses some of them
+pub use common::{bin, ok, ok_output, tmp};
 
 /// A file in `<workspace>/fixtures`.
 pub fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../fixtures")
         .join(name)
-}
-
-/// A fresh temporary folder for one test.
-pub fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("imu-cli-real-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// An imu-csv table: metadata lines, header, rows as f64 (empty field or `nan` → NaN).
@@ -170,37 +162,8 @@ pub fn strip_mag(src: &Path, dst: &Path) {
 /// returns the estimates and the printed stdout (the error table, if any).
 pub fn replay(input: &Path, dir: &Path, name: &str, extra: &[&str]) -> (Table, String) {
     let out = dir.join(format!("{name}.csv"));
-    let o = Command::new(bin())
-        .arg("replay")
-        .arg(input)
-        .arg("--out")
-        .arg(&out)
-        .args(extra)
-        .output()
-        .expect("run imu-cli");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        o.status.success(),
-        "imu-cli replay {} failed: {err}",
-        input.display()
-    );
-    assert!(!err.contains("panicked"), "{err}");
-    (
-        Table::read(&out),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-    )
-}
-
-/// Runs `imu-cli ARGS...`, asserts success, returns stdout.
-pub fn ok(args: &[&std::ffi::OsStr]) -> String {
-    let o = Command::new(bin())
-        .args(args)
-        .output()
-        .expect("run imu-cli");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "imu-cli {args:?} failed: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    String::from_utf8_lossy(&o.stdout).into_owned()
+    let stdout = common::replay_to(input, &out, extra);
+    (Table::read(&out), stdout)
 }
 
 /// Asserts that both tables have the same time stamps row by row (replay writes one estimate
