@@ -10,10 +10,10 @@ use std::hint::black_box;
 use std::io::Write;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use imu_benches::{moving_samples, serial_capture};
+use imu_benches::{moving_samples, replay_session, run_replay, serial_capture};
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{Session, SessionConfig};
-use imu_io::sources::{SourceEvent, SourceInfo};
+use imu_io::session::Session;
+use imu_io::sources::SourceEvent;
 
 const MODULES: u8 = 32;
 const RATE_HZ: f32 = 1000.0;
@@ -21,20 +21,7 @@ const SECONDS: f32 = 1.0;
 const CHUNK: usize = 4096;
 
 fn session() -> Session {
-    let cfg = SessionConfig {
-        discovery_s: 0.01,
-        mcap_samples: false,
-        ..SessionConfig::default()
-    };
-    let info = SourceInfo {
-        kind: "serial-capture",
-        name: "bench".into(),
-        settings: Default::default(),
-    };
-    let mut s = Session::new(cfg, info, None).expect("session");
-    s.set_csv_output(Box::new(std::io::sink()))
-        .expect("csv sink");
-    s
+    replay_session().expect("session")
 }
 
 fn replay(c: &mut Criterion) {
@@ -75,14 +62,7 @@ fn replay(c: &mut Criterion) {
                         .collect::<Vec<_>>(),
                 )
             },
-            |(mut s, chunks)| {
-                for bytes in chunks {
-                    s.feed(SourceEvent::SerialBytes { t_ns: None, bytes })
-                        .expect("feed");
-                }
-                s.finish().expect("finish");
-                black_box(s.rows())
-            },
+            |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
     });

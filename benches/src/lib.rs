@@ -132,3 +132,33 @@ pub fn serial_capture(modules: u8, rate_hz: f32, seconds: f32) -> Vec<u8> {
     }
     out
 }
+
+/// The session `io/replay` measures: a serial capture replayed with CSV estimates into
+/// `io::sink` (32 independent sensors when no chain is given), no MCAP output.
+pub fn replay_session() -> anyhow::Result<imu_io::session::Session> {
+    use imu_io::session::{Session, SessionConfig};
+    use imu_io::sources::SourceInfo;
+    let cfg = SessionConfig {
+        discovery_s: 0.01,
+        mcap_samples: false,
+        ..SessionConfig::default()
+    };
+    let info = SourceInfo {
+        kind: "serial-capture",
+        name: "bench".into(),
+        settings: Default::default(),
+    };
+    let mut s = Session::new(cfg, info, None)?;
+    s.set_csv_output(Box::new(std::io::sink()))?;
+    Ok(s)
+}
+
+/// Replays `chunks` of a serial capture through `s` and finishes it; returns the rows written.
+pub fn run_replay(mut s: imu_io::session::Session, chunks: Vec<Vec<u8>>) -> anyhow::Result<u64> {
+    use imu_io::sources::SourceEvent;
+    for bytes in chunks {
+        s.feed(SourceEvent::SerialBytes { t_ns: None, bytes })?;
+    }
+    s.finish()?;
+    Ok(s.rows())
+}

@@ -150,6 +150,26 @@ impl SpatialJoint {
         w_rel
     }
 
+    /// [`step`](Self::step) for a parent that does not rotate (the world): the relative rate is
+    /// the child's rate, so Heun's predictor is not needed and one exponential map is computed
+    /// instead of two. Equal to `step(w_child_rad_s, &zero, dt_s, integration)`.
+    pub fn step_fixed_parent(
+        &mut self,
+        w_child_rad_s: &Vector3<f32>,
+        dt_s: f32,
+        integration: Integration,
+    ) -> Vector3<f32> {
+        let w = *w_child_rad_s;
+        let used = match (integration, self.prev_w_rel_rad_s) {
+            (Integration::Heun, Some(prev)) => (prev + w) * (0.5 * dt_s),
+            _ => w * dt_s,
+        };
+        self.q_pc *= exp_map(&used);
+        self.q_pc.renormalize_fast();
+        self.prev_w_rel_rad_s = Some(w);
+        w
+    }
+
     /// Records the current relative rate without integrating (first sample, or after a gap).
     pub fn restart(&mut self, w_child_rad_s: &Vector3<f32>, w_parent_rad_s: &Vector3<f32>) {
         self.prev_w_rel_rad_s = Some(self.relative_rate(w_child_rad_s, w_parent_rad_s));
@@ -233,4 +253,32 @@ pub fn twist_angle(q: &UnitQuaternion<f32>, axis: &Vector3<f32>) -> f32 {
         a += 2.0 * core::f32::consts::PI;
     }
     a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fixed_parent_step_equals_the_general_step_with_a_still_parent() {
+        for integration in [Integration::Thesis, Integration::Heun] {
+            let start = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+            let (mut general, mut fixed) = (SpatialJoint::new(start), SpatialJoint::new(start));
+            let zero = Vector3::zeros();
+            for k in 0..2000 {
+                let t = k as f32 * 1e-3;
+                let w = Vector3::new(
+                    2.0 * libm::sinf(3.0 * t),
+                    -1.5 * libm::cosf(2.0 * t),
+                    0.7 + libm::sinf(5.0 * t),
+                );
+                let a = general.step(&w, &zero, 1e-3, integration);
+                let b = fixed.step_fixed_parent(&w, 1e-3, integration);
+                assert_eq!(a, b, "rate at step {k}");
+            }
+            let angle = general.q_pc.angle_to(&fixed.q_pc);
+            assert!(angle < 1e-5, "{integration:?}: {angle} rad apart");
+            assert!(general.q_pc.angle_to(&start) > 0.5, "the joint moved");
+        }
+    }
 }

@@ -905,7 +905,7 @@ impl Tracker {
         } else {
             match dt_s {
                 Some(dt) if !gap => {
-                    state.own.step(&w_seg, &zero, dt, cfg.integration);
+                    state.own.step_fixed_parent(&w_seg, dt, cfg.integration);
                 }
                 _ => state.own.restart(&w_seg, &zero),
             }

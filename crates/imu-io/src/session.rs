@@ -1218,10 +1218,14 @@ impl Session {
                 if !rec.flags.contains(imu_proto::RecordFlags::STALE) {
                     st.last_seq = Some(rec.sample_seq);
                 }
-                (
-                    decode_raw(&st.pipeline_cfg, &rec, t_us),
-                    st.pipeline.process_record(&rec, t_us),
-                )
+                // The raw SI sample is only looked at by ticks and MCAP samples.
+                let raw =
+                    if self.cfg.collect_ticks || (self.cfg.mcap_samples && self.mcap.is_some()) {
+                        decode_raw(&st.pipeline_cfg, &rec, t_us)
+                    } else {
+                        ImuSample::empty(t_us)
+                    };
+                (raw, st.pipeline.process_record(&rec, t_us))
             }
             Input::Si(s) => (s, st.pipeline.process_sample(&s)),
         };
@@ -1352,7 +1356,9 @@ impl Session {
                 });
             }
         }
-        let poses_ok = tr.segment_poses(&mut self.poses).is_ok();
+        // Poses (forward kinematics) feed only MCAP transforms and ticks.
+        let poses_ok = (self.mcap.is_some() || self.cfg.collect_ticks)
+            && tr.segment_poses(&mut self.poses).is_ok();
         if let Some(w) = &mut self.csv {
             w.write_row(&EstimateRow {
                 t_s,

@@ -224,6 +224,14 @@ struct OriState {
     last_w2: f32,
     recovery_left_s: f32,
     acc_disturbed: bool,
+    /// The current correction block: sum of the accelerometer readings rotated into frame I
+    /// (m/s²), their count, the block's length (s), the sum of the squared rates ((rad/s)²) and
+    /// whether every sample of the block allowed a bias update.
+    blk_acc_i_sum: [f32; 3],
+    blk_n: u32,
+    blk_dt_s: f32,
+    blk_w2_sum: f32,
+    blk_bias_ok: bool,
     // Magnetometer state.
     mag_norm_dip_lp: [f32; 2],
     mag_lp_started: bool,
@@ -265,6 +273,11 @@ impl OriState {
             last_w2: 0.0,
             recovery_left_s: 0.0,
             acc_disturbed: false,
+            blk_acc_i_sum: [0.0; 3],
+            blk_n: 0,
+            blk_dt_s: 0.0,
+            blk_w2_sum: 0.0,
+            blk_bias_ok: true,
             mag_norm_dip_lp: [0.0; 2],
             mag_lp_started: false,
             mag_ref_norm: 0.0,
@@ -471,20 +484,49 @@ impl OriFilter {
             self.state.at_rest = false;
         }
 
-        // Inclination correction and motion/rest bias estimation.
+        // Inclination correction and motion/rest bias estimation, once per block of at least
+        // `correction_period_s` (see `OriParams`); the very first accelerometer reading starts
+        // the inclination at once.
         self.state.acc_disturbed = false;
+        let bias_ok = gyr_usable && self.state.recovery_left_s <= 0.0;
         if acc_ok {
+            let s = &mut self.state;
+            let acc_i = quat::rotate(&s.q_gyr, &acc);
             // External acceleration = specific force in the world frame minus gravity.
-            let mut acc_w = quat::rotate(&quat::mul(&self.state.q_acc, &self.state.q_gyr), &acc);
+            let mut acc_w = quat::rotate(&s.q_acc, &acc_i);
             acc_w[2] -= STANDARD_GRAVITY_M_S2;
-            self.state.acc_disturbed = quat::norm2(&acc_w) > sq(p.acc_dist_th_m_s2);
-            let first = self.state.acc_lp.initialising() && dt_s == 0.0;
-            let dt_eff = if first { 1e-3 } else { dt_s };
+            s.acc_disturbed = quat::norm2(&acc_w) > sq(p.acc_dist_th_m_s2);
+            let first = s.acc_lp.initialising() && dt_s == 0.0 && s.blk_n == 0;
             if dt_s > 0.0 || first {
-                let bias_ok = gyr_usable && self.state.recovery_left_s <= 0.0;
-                if self.acc_step(&acc, dt_eff, bias_ok) {
-                    flags.insert(SampleFlags::BIAS_UPDATED);
+                for (sum, a) in s.blk_acc_i_sum.iter_mut().zip(acc_i) {
+                    *sum += a;
                 }
+                s.blk_n += 1;
+                s.blk_w2_sum += s.last_w2;
+                s.blk_bias_ok &= bias_ok;
+                s.blk_dt_s += if first { 1e-3 } else { dt_s };
+            }
+        } else if dt_s > 0.0 && self.state.blk_n > 0 {
+            // A skipped accelerometer reading still lengthens the block it falls in.
+            self.state.blk_dt_s += dt_s;
+            self.state.blk_bias_ok &= bias_ok;
+        }
+        let s = &self.state;
+        // (`!(a < b)`: a NaN period corrects at every sample.)
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let block_done = !(s.blk_dt_s < p.correction_period_s);
+        if s.blk_n > 0 && (block_done || s.acc_lp.initialising()) {
+            let inv_n = 1.0 / s.blk_n as f32;
+            let acc_i = [
+                s.blk_acc_i_sum[0] * inv_n,
+                s.blk_acc_i_sum[1] * inv_n,
+                s.blk_acc_i_sum[2] * inv_n,
+            ];
+            let w2 = s.blk_w2_sum * inv_n;
+            let (dt_blk, blk_bias_ok) = (s.blk_dt_s, s.blk_bias_ok);
+            self.reset_block();
+            if self.acc_step(&acc_i, w2, dt_blk, blk_bias_ok) {
+                flags.insert(SampleFlags::BIAS_UPDATED);
             }
         }
         if self.state.acc_disturbed {
@@ -550,7 +592,19 @@ impl OriFilter {
         }
     }
 
+    /// Starts an empty correction block.
+    fn reset_block(&mut self) {
+        let s = &mut self.state;
+        s.blk_acc_i_sum = [0.0; 3];
+        s.blk_n = 0;
+        s.blk_dt_s = 0.0;
+        s.blk_w2_sum = 0.0;
+        s.blk_bias_ok = true;
+    }
+
     fn begin_recovery(&mut self) {
+        // Readings of the block so far were rotated with the corrupted strapdown: drop them.
+        self.reset_block();
         let s = &mut self.state;
         s.acc_lp.reset();
         s.r_lp.reset();
@@ -589,14 +643,15 @@ impl OriFilter {
         }
     }
 
-    /// Inclination correction; returns whether the bias was updated.
-    fn acc_step(&mut self, acc: &[f32; 3], dt_s: f32, bias_ok: bool) -> bool {
+    /// Inclination correction from the mean specific force `acc_i` of a block (frame I, m/s²)
+    /// lasting `dt_s`, with the block's mean squared rate `w2` ((rad/s)²); returns whether the
+    /// bias was updated.
+    fn acc_step(&mut self, acc_i: &[f32; 3], w2: f32, dt_s: f32, bias_ok: bool) -> bool {
         let p = self.params;
         let tau = p.tau_acc_s;
         let s = &mut self.state;
 
-        let acc_i = quat::rotate(&s.q_gyr, acc);
-        let lp = s.acc_lp.update(&acc_i, dt_s, tau);
+        let lp = s.acc_lp.update(acc_i, dt_s, tau);
         let mut acc_e = quat::rotate(&s.q_acc, &lp);
         let inv = quat::inv_sqrt(quat::norm2(&acc_e));
         if inv == 0.0 {
@@ -626,7 +681,6 @@ impl OriFilter {
             r[3] * b[0] + r[4] * b[1] + r[5] * b[2],
         ];
         let r_lp = s.r_lp.update(&r, dt_s, tau);
-        let w2 = s.last_w2;
         let [w2_lp] = s.gyr_ms_lp.update(&[w2], dt_s, tau);
         let rb_lp = s.rb_lp.update(&rb, dt_s, tau);
         if !bias_ok {

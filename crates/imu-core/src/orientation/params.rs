@@ -86,6 +86,15 @@ pub struct OriParams {
     /// After a gyro saturation or gap the inclination reference is rebuilt from fresh samples; for
     /// this long (s) the bias estimation pauses.
     pub recovery_s: f32,
+    /// Step (s) of the inclination correction and the bias estimation. The gyro is integrated
+    /// and the outputs are produced at every sample; the accelerometer, rotated into the
+    /// almost-inertial frame at every sample, is averaged over blocks of at least this length
+    /// (a box-car anti-alias in front of the `tau_acc_s` low-pass, whose cutoff is about
+    /// 0.075 Hz at the default 3 s), and the correction and the bias Kalman update run once per
+    /// block. At 1 kHz the default 5 ms makes blocks of 5 samples and costs a fifth of the
+    /// per-sample correction; at or below 200 Hz every sample is its own block. `0` corrects at
+    /// every sample (the plain VQF schedule).
+    pub correction_period_s: f32,
 }
 
 impl Default for OriParams {
@@ -123,6 +132,7 @@ impl Default for OriParams {
             gyr_range_rad_s: f32::INFINITY,
             acc_range_m_s2: f32::INFINITY,
             recovery_s: 1.0,
+            correction_period_s: 0.005,
         }
     }
 }

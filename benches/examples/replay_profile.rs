@@ -1,0 +1,19 @@
+//! One replay of the `io/replay` workload (32 modules at 1 kHz, CSV estimates), for profilers:
+//! `valgrind --tool=callgrind --toggle-collect='imu_benches::run_replay*' \
+//!     target/release/examples/replay_profile [SECONDS]` counts the instructions of the replay
+//! alone, a load-independent complement to the criterion time.
+
+fn main() -> anyhow::Result<()> {
+    let seconds: f32 = match std::env::args().nth(1) {
+        Some(a) => a
+            .parse()
+            .map_err(|e| anyhow::anyhow!("SECONDS {a:?}: {e}"))?,
+        None => 1.0,
+    };
+    let capture = imu_benches::serial_capture(32, 1000.0, seconds);
+    let chunks = capture.chunks(4096).map(<[u8]>::to_vec).collect();
+    let session = imu_benches::replay_session()?;
+    let rows = imu_benches::run_replay(session, chunks)?;
+    println!("replayed {seconds} s of 32 modules at 1 kHz: {rows} rows");
+    Ok(())
+}
