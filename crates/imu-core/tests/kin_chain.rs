@@ -18,6 +18,15 @@ fn three() -> ChainBuilder {
     b
 }
 
+/// The error of building [`three`] with `joints` (each of which is accepted on its own).
+fn three_with(joints: &[JointDef<'_>]) -> ChainError {
+    let mut b = three();
+    for j in joints {
+        b.add_joint(j).unwrap();
+    }
+    b.build().unwrap_err()
+}
+
 #[test]
 fn good_chain_resolves_indices_and_order() {
     let mut b = three();
@@ -39,10 +48,7 @@ fn good_chain_resolves_indices_and_order() {
 
 #[test]
 fn unknown_segment_names_the_joint_and_field() {
-    let mut b = three();
-    b.add_joint(&JointDef::new("elbow", "a", "forearm", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[JointDef::new("elbow", "a", "forearm", HINGE_X)]);
     assert!(matches!(
         &e,
         ChainError::UnknownSegment {
@@ -57,10 +63,7 @@ fn unknown_segment_names_the_joint_and_field() {
         "{msg}"
     );
 
-    let mut b = three();
-    b.add_joint(&JointDef::new("x", "nope", "b", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[JointDef::new("x", "nope", "b", HINGE_X)]);
     assert!(
         matches!(
             e,
@@ -76,30 +79,23 @@ fn unknown_segment_names_the_joint_and_field() {
 #[test]
 fn cycles_are_rejected() {
     // a is root; b → c → b.
-    let mut b = three();
-    b.add_joint(&JointDef::new("bc", "b", "c", HINGE_X))
-        .unwrap();
-    b.add_joint(&JointDef::new("cb", "c", "b", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[
+        JointDef::new("bc", "b", "c", HINGE_X),
+        JointDef::new("cb", "c", "b", HINGE_X),
+    ]);
     assert!(matches!(e, ChainError::Cycle { .. }), "{e}");
     assert!(e.to_string().contains("cycle"), "{e}");
 
-    let mut b = three();
-    b.add_joint(&JointDef::new("self", "b", "b", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[JointDef::new("self", "b", "b", HINGE_X)]);
     assert!(matches!(e, ChainError::Cycle { .. }), "{e}");
 }
 
 #[test]
 fn two_parents_and_root_with_parent_are_rejected() {
-    let mut b = three();
-    b.add_joint(&JointDef::new("ac", "a", "c", HINGE_X))
-        .unwrap();
-    b.add_joint(&JointDef::new("bc", "b", "c", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[
+        JointDef::new("ac", "a", "c", HINGE_X),
+        JointDef::new("bc", "b", "c", HINGE_X),
+    ]);
     let ChainError::MultipleParents {
         segment,
         first_joint,
@@ -117,10 +113,7 @@ fn two_parents_and_root_with_parent_are_rejected() {
         ("c", "ac", "bc")
     );
 
-    let mut b = three();
-    b.add_joint(&JointDef::new("ba", "b", "a", HINGE_X))
-        .unwrap();
-    let e = b.build().unwrap_err();
+    let e = three_with(&[JointDef::new("ba", "b", "a", HINGE_X)]);
     assert!(matches!(e, ChainError::RootHasParent { .. }), "{e}");
 }
 

@@ -4,67 +4,13 @@
 //! estimate (drift-free, noisier) and the differential method (precise, drifts). Skipped with a
 //! message when the data directory is absent.
 
-use std::io::Read;
-use std::path::{Path, PathBuf};
+mod kin_common;
 
 use imu_core::ImuSample;
-use imu_core::calib::hinge::{GyroPair, HingeParams, estimate_hinge_axes};
+use imu_core::calib::hinge::{HingeParams, estimate_hinge_axes};
 use imu_core::chain::{ChainBuilder, JointDef, JointKind, JointMethod, SegmentDef};
 use imu_core::tracker::{ActiveMethod, JointAngles, Tracker, TrackerConfig};
-
-fn data_dir() -> Option<PathBuf> {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    d.is_dir().then_some(d)
-}
-
-/// Rows of (t_us, [femur, tibia]) with every acc and gyro value present (magnetometer kept).
-fn rows(path: &Path) -> Vec<(u64, [ImuSample; 2])> {
-    let mut text = String::new();
-    flate2::read::GzDecoder::new(std::fs::File::open(path).unwrap())
-        .read_to_string(&mut text)
-        .unwrap();
-    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let t_col = col("t").unwrap();
-    let cols: Vec<[Option<usize>; 9]> = ["femur", "tibia"]
-        .iter()
-        .map(|s| {
-            let mut c = [None; 9];
-            for (q, quantity) in ["acc", "gyr", "mag"].iter().enumerate() {
-                for (a, axis) in ["x", "y", "z"].iter().enumerate() {
-                    c[3 * q + a] = col(&format!("{s}.{quantity}_{axis}"));
-                }
-            }
-            c
-        })
-        .collect();
-    let mut out = Vec::new();
-    for line in lines {
-        let f: Vec<&str> = line.split(',').collect();
-        let Some(t) = f.get(t_col).and_then(|s| s.parse::<f64>().ok()) else {
-            continue;
-        };
-        let t_us = (t * 1e6).round() as u64;
-        let mut pair = [ImuSample::empty(t_us); 2];
-        let mut complete = true;
-        for (s, c) in pair.iter_mut().zip(&cols) {
-            let v = |i: usize| {
-                c[i].and_then(|k| f.get(k))
-                    .and_then(|x| x.parse::<f32>().ok())
-                    .unwrap_or(f32::NAN)
-            };
-            s.acc_m_s2 = [v(0), v(1), v(2)];
-            s.gyr_rad_s = [v(3), v(4), v(5)];
-            s.mag = [v(6), v(7), v(8)];
-            complete &= s.acc_m_s2.iter().chain(&s.gyr_rad_s).all(|x| x.is_finite());
-        }
-        if complete && out.last().is_none_or(|(t0, _)| t_us > *t0) {
-            out.push((t_us, pair));
-        }
-    }
-    out
-}
+use kin_common::movella::{KNEE_LOGS, gyro_pairs, knee_rows, logs};
 
 fn knee_angles(
     rows: &[(u64, [ImuSample; 2])],
@@ -77,14 +23,7 @@ fn knee_angles_tau(
     method: Option<JointMethod>,
     tau: f32,
 ) -> (Vec<f32>, ActiveMethod) {
-    let pairs: Vec<GyroPair> = rows
-        .iter()
-        .map(|(_, s)| GyroPair {
-            parent_rad_s: s[0].gyr_rad_s,
-            child_rad_s: s[1].gyr_rad_s,
-        })
-        .collect();
-    let fit = estimate_hinge_axes(&pairs, &HingeParams::default()).unwrap();
+    let fit = estimate_hinge_axes(&gyro_pairs(rows), &HingeParams::default()).unwrap();
     // movella_knee.toml: thigh (femur) → shank (tibia), hinge with the axis estimated above.
     let mut b = ChainBuilder::new();
     b.add_segment(&SegmentDef::new("thigh", "femur")).unwrap();
@@ -144,17 +83,8 @@ fn rms_diff_deg(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn movella_knee_fused_angle_is_plausible_and_follows_the_drift_free_estimate() {
-    let Some(dir) = data_dir() else {
-        println!("skipping: ../shared/data not found");
-        return;
-    };
-    for file in ["movella_dot_knee1.csv.gz", "movella_dot_knee2.csv.gz"] {
-        let path = dir.join(file);
-        if !path.is_file() {
-            println!("skipping {file}: not found");
-            continue;
-        }
-        let rows = rows(&path);
+    for (file, path) in logs(&KNEE_LOGS) {
+        let rows = knee_rows(&path);
         let (best, method) = knee_angles(&rows, None);
         let (constrained, _) = knee_angles(&rows, Some(JointMethod::Constrained));
         let (thesis, _) = knee_angles(&rows, Some(JointMethod::Thesis));

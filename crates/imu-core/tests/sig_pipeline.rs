@@ -3,39 +3,19 @@
 
 #![allow(clippy::needless_range_loop)] // per-axis index arithmetic
 
+mod sig_common;
+
 use imu_core::kalman::GyroBiasKfParams;
 use imu_core::pipeline::{
     BiasTracking, GyroModel, ModulePipeline, PipelineConfig, PipelineError, TimeUnwrapper,
 };
 use imu_core::rest::CalibrationCriteria;
 use imu_core::sensor::{Lis331dlh, Lpr503al};
-use imu_core::{ImuSample, SampleFlags};
+use imu_core::SampleFlags;
 use imu_proto::{GyroRaw, ModuleId, ModuleRecord, RecordFlags};
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-    fn normal(&mut self) -> f32 {
-        (0..12).map(|_| self.uniform()).sum::<f32>() - 6.0
-    }
-}
+use sig_common::{Rng, sample as si};
 
 const F_REST: [f32; 3] = [0.0, 0.0, 9.806_65];
-
-fn si(t_us: u64, gyr: [f32; 3], acc: [f32; 3]) -> ImuSample {
-    ImuSample {
-        t_us,
-        acc_m_s2: acc,
-        gyr_rad_s: gyr,
-        mag: [f32::NAN; 3],
-        flags: SampleFlags(0),
-    }
-}
 
 /// A raw record the thesis module would send for the given SI truth.
 fn record(t_us: u32, seq: u8, gyr: [f32; 3], acc: [f32; 3]) -> ModuleRecord {
@@ -54,9 +34,10 @@ fn raw_path_calibrates_and_removes_bias() {
     let lsb = Lpr503al::default().lsb_rad_s();
     let mut unwrap = TimeUnwrapper::new();
     p.start_calibration();
+    // Sample k of the still module: noise of about one ADC count dithers the quantisation so
+    // the mean resolves the bias.
     let mut seq = 0u8;
-    for k in 0..500u32 {
-        // Noise of about one ADC count dithers the quantisation so the mean resolves the bias.
+    let mut still = |k: u32| {
         let g = [
             bias[0] + lsb * rng.normal(),
             bias[1] + lsb * rng.normal(),
@@ -64,6 +45,10 @@ fn raw_path_calibrates_and_removes_bias() {
         ];
         let rec = record(k * 10_000, seq, g, F_REST);
         seq = seq.wrapping_add(1);
+        rec
+    };
+    for k in 0..500u32 {
+        let rec = still(k);
         let out = p.process_record(&rec, unwrap.unwrap(rec.t_us)).unwrap();
         assert!(out.gyr_rad_s[2].is_nan(), "LPR503AL has no z");
         assert!(!out.flags.contains(SampleFlags::INVALID_VALUE));
@@ -87,13 +72,7 @@ fn raw_path_calibrates_and_removes_bias() {
     // After calibration, the clean rate at rest averages ~0.
     let mut sum = [0.0f32; 2];
     for k in 500..700u32 {
-        let g = [
-            bias[0] + lsb * rng.normal(),
-            bias[1] + lsb * rng.normal(),
-            0.0,
-        ];
-        let rec = record(k * 10_000, seq, g, F_REST);
-        seq = seq.wrapping_add(1);
+        let rec = still(k);
         let out = p.process_record(&rec, unwrap.unwrap(rec.t_us)).unwrap();
         sum[0] += out.gyr_rad_s[0];
         sum[1] += out.gyr_rad_s[1];

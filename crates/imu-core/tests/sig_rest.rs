@@ -3,24 +3,13 @@
 
 #![allow(clippy::needless_range_loop)] // per-axis index arithmetic
 
+mod sig_common;
+
 use imu_core::rest::{
     CalSensor, CalStatistic, CalibrationCriteria, CalibrationError, RestConfig, RestDetector,
     RestViolation, StaticCalibrator,
 };
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-    /// Approximately normal (sum of 12 uniforms − 6), unit variance.
-    fn normal(&mut self) -> f32 {
-        (0..12).map(|_| self.uniform()).sum::<f32>() - 6.0
-    }
-}
+use sig_common::Rng;
 
 const BIAS: [f32; 3] = [0.012, -0.034, 0.005];
 const GYR_STD: f32 = 0.004;
@@ -28,9 +17,8 @@ const ACC_STD: f32 = 0.03;
 const F_REST: [f32; 3] = [0.3, -0.2, 9.80];
 
 fn still(rng: &mut Rng) -> ([f32; 3], [f32; 3]) {
-    let g = core::array::from_fn(|i| BIAS[i] + GYR_STD * rng.normal());
-    let a = core::array::from_fn(|i| F_REST[i] + ACC_STD * rng.normal());
-    (g, a)
+    let g = rng.noisy(BIAS, GYR_STD);
+    (g, rng.noisy(F_REST, ACC_STD))
 }
 
 #[test]

@@ -4,23 +4,12 @@
 
 #![allow(clippy::needless_range_loop)] // per-axis index arithmetic
 
+mod sig_common;
+
 use imu_core::pipeline::{BiasTracking, ModulePipeline, PipelineConfig};
 use imu_core::rest::{RestConfig, RestDetector, RestViolation};
 use imu_core::{ImuSample, SampleFlags};
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-    /// Approximately normal (sum of 12 uniforms − 6), unit variance.
-    fn normal(&mut self) -> f32 {
-        (0..12).map(|_| self.uniform()).sum::<f32>() - 6.0
-    }
-}
+use sig_common::{Rng, sample};
 
 const DEG: f32 = core::f32::consts::PI / 180.0;
 const G: f32 = 9.806_65;
@@ -32,17 +21,10 @@ const GYR_STD: f32 = 0.25 * DEG;
 const ACC_STD: f32 = 0.015;
 const DT_S: f32 = 0.01;
 
-fn sample(t_us: u64, gyr: [f32; 3], acc: [f32; 3]) -> ImuSample {
-    let mut s = ImuSample::empty(t_us);
-    s.gyr_rad_s = gyr;
-    s.acc_m_s2 = acc;
-    s
-}
-
 /// Still sensor (level, z up) with bias, noise and an isolated ±100 °/s spike on x every
 /// 0.37 s.
 fn still_sample(rng: &mut Rng, k: u64) -> ImuSample {
-    let mut g: [f32; 3] = core::array::from_fn(|i| BIAS_RAD_S[i] + GYR_STD * rng.normal());
+    let mut g = rng.noisy(BIAS_RAD_S, GYR_STD);
     if k % 37 == 5 {
         g[0] += if k % 74 == 5 { 100.0 } else { -100.0 } * DEG;
     }

@@ -3,6 +3,8 @@
 //! from them, so the only error left in a test is the estimator's.
 #![allow(dead_code)]
 
+pub mod movella;
+
 use std::f64::consts::TAU;
 
 use nalgebra::{UnitQuaternion, Vector3};
