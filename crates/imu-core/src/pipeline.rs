@@ -235,6 +235,13 @@ pub struct PipelineConfig {
     pub bias_tracking: BiasTracking,
     /// Rest detector thresholds.
     pub rest: RestConfig,
+    /// Run the thesis's per-axis angle estimators: the gyro KF and the raw rate integration
+    /// ([`ModulePipeline::gyro_kf_angle_rad`], [`ModulePipeline::gyro_kf_rate_rad_s`],
+    /// [`ModulePipeline::raw_angle_rad`]). They are outputs of their own: the pipeline's output
+    /// sample and the [`Tracker`](crate::tracker::Tracker) do not use them, so a consumer that
+    /// never reads them (a replay) can switch them off and save about a quarter of the
+    /// pipeline's work. Default `true`.
+    pub thesis_angles: bool,
     /// Thesis gyro KF parameters (each axis).
     pub gyro_kf: GyroKfParams,
     /// Use the calibration's gyro variance as the gyro KF's `R` when it is known.
@@ -267,6 +274,7 @@ impl Default for PipelineConfig {
             median_acc: false,
             bias_tracking: BiasTracking::LowPass { tau_s: 5.0 },
             rest: RestConfig::default(),
+            thesis_angles: true,
             gyro_kf: GyroKfParams::default(),
             gyro_kf_r_from_calibration: true,
             acc_kf: None,
@@ -817,7 +825,8 @@ impl ModulePipeline {
     }
 
     /// Thesis gyro KF integrated angle per sensor axis, rad (`NAN` for an axis that has not
-    /// had a finite reading yet, e.g. the LPR503AL's z).
+    /// had a finite reading yet, e.g. the LPR503AL's z, and for every axis while
+    /// [`PipelineConfig::thesis_angles`] is off).
     pub fn gyro_kf_angle_rad(&self) -> Vec3 {
         let present = self.gyr_seen;
         core::array::from_fn(|i| {
@@ -830,7 +839,7 @@ impl ModulePipeline {
     }
 
     /// Thesis gyro KF filtered rate per sensor axis, rad/s (`NAN` for an axis that has not
-    /// had a finite reading yet).
+    /// had a finite reading yet, or with [`PipelineConfig::thesis_angles`] off).
     pub fn gyro_kf_rate_rad_s(&self) -> Vec3 {
         let present = self.gyr_seen;
         core::array::from_fn(|i| {
@@ -843,7 +852,8 @@ impl ModulePipeline {
     }
 
     /// The thesis's raw baseline: rectangular integration of the clean rate per sensor axis,
-    /// rad (`NAN` for an axis that has not had a finite reading yet).
+    /// rad (`NAN` for an axis that has not had a finite reading yet, or with
+    /// [`PipelineConfig::thesis_angles`] off).
     pub fn raw_angle_rad(&self) -> Vec3 {
         core::array::from_fn(|i| {
             if self.gyr_seen[i] {
@@ -1129,11 +1139,13 @@ impl ModulePipeline {
         }
 
         // Thesis KFs.
-        for i in 0..3 {
-            self.raw_angle[i].step(dt_s, gyr_out[i]);
-            self.gyro_kf[i].predict(dt_s);
-            if self.gyro_kf[i].update(gyr_out[i]) {
-                self.gyr_seen[i] = true;
+        if self.config.thesis_angles {
+            for i in 0..3 {
+                self.raw_angle[i].step(dt_s, gyr_out[i]);
+                self.gyro_kf[i].predict(dt_s);
+                if self.gyro_kf[i].update(gyr_out[i]) {
+                    self.gyr_seen[i] = true;
+                }
             }
         }
         if self.config.acc_kf.is_some() {
@@ -1171,6 +1183,30 @@ mod tests {
         assert_eq!(u.unwrap(5), (1u64 << 32) + 5);
         assert_eq!(u.unwrap(u32::MAX - 2), u64::from(u32::MAX - 2));
         assert_eq!(u.unwrap(20), (1u64 << 32) + 20);
+    }
+
+    #[test]
+    fn thesis_angles_off_changes_no_output_sample() {
+        let mut on = ModulePipeline::new(PipelineConfig::default());
+        let mut off = ModulePipeline::new(PipelineConfig {
+            thesis_angles: false,
+            ..PipelineConfig::default()
+        });
+        for k in 0..3000u64 {
+            let t = k as f32 * 1e-3;
+            let mut s = ImuSample::empty(1000 + k * 1000);
+            s.acc_m_s2 = [0.3 * libm::sinf(t), 0.1, 9.81];
+            s.gyr_rad_s = [0.2 + 0.5 * libm::sinf(2.0 * t), -0.02, 0.3 * libm::cosf(t)];
+            // Debug text compares NaN (no magnetometer) as equal, and every bit of the rest.
+            let (a, b) = (on.process_sample(&s), off.process_sample(&s));
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "sample {k}");
+        }
+        assert!(on.gyro_kf_angle_rad()[0].abs() > 0.1, "the thesis KF ran");
+        assert!(on.raw_angle_rad()[0].abs() > 0.1, "the raw integration ran");
+        assert!(
+            off.gyro_kf_angle_rad().iter().all(|a| a.is_nan()),
+            "not run: no angle"
+        );
     }
 
     #[test]

@@ -727,6 +727,8 @@ impl Session {
 
     fn add_sensor(&mut self, name: String, module: Option<u8>, pc: PipelineConfig) -> usize {
         let mut pc = pc;
+        // Nothing a session outputs reads the thesis's per-axis KF angles.
+        pc.thesis_angles = false;
         if let Some(cal) = self
             .cfg
             .calibration
