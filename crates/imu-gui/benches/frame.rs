@@ -8,44 +8,17 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imu_gui::app::{GuiApp, ModuleSelection};
-use imu_gui::backend::{FeedError, FeedInfo, JointInfo, JointKind};
-use imu_gui::testdata::fill_store;
+use imu_gui::headless;
+use imu_gui::testdata::{app_showing, fill_store, info_32_modules};
 
 fn app() -> GuiApp {
-    let mut app = GuiApp::with_opener(Box::new(|_| Err(FeedError::fatal("bench: no source"))));
-    let info = FeedInfo {
-        label: "bench: 32 modules at 1 kHz".into(),
-        modules: (0..32).collect(),
-        module_names: (0..32).map(|i| format!("m{i}")).collect(),
-        joints: (0..31)
-            .map(|j| JointInfo {
-                name: format!("j{j}"),
-                kind: if j % 4 == 0 {
-                    JointKind::Spherical
-                } else {
-                    JointKind::Hinge
-                },
-            })
-            .collect(),
-        duration_s: None,
-        seekable: false,
-        paced: true,
-    };
-    app.store.reset(info.clone());
-    app.connected = Some(info);
+    let mut app = app_showing(info_32_modules());
     fill_store(&mut app.store, 32, 200.0, 1000.0);
     app
 }
 
 fn frame(c: &mut Criterion) {
     let ctx = egui::Context::default();
-    let input = || egui::RawInput {
-        screen_rect: Some(egui::Rect::from_min_size(
-            egui::Pos2::ZERO,
-            egui::vec2(1600.0, 900.0),
-        )),
-        ..Default::default()
-    };
     for (name, selection) in [
         ("32_modules_overview", ModuleSelection::All),
         ("32_modules_one", ModuleSelection::One(5)),
@@ -54,16 +27,10 @@ fn frame(c: &mut Criterion) {
         app.selection = selection;
         // Warm up fonts and layout caches.
         for _ in 0..3 {
-            let mut out = ctx.run_ui(input(), |ui| app.ui(ui, None));
-            out.textures_delta.clear();
-            let _ = ctx.tessellate(out.shapes, out.pixels_per_point);
+            headless::frame(&ctx, &mut app, [1600.0, 900.0]);
         }
         c.bench_function(&format!("gui/frame/{name}"), |b| {
-            b.iter(|| {
-                let mut out = ctx.run_ui(input(), |ui| app.ui(ui, None));
-                out.textures_delta.clear();
-                ctx.tessellate(out.shapes, out.pixels_per_point)
-            });
+            b.iter(|| headless::frame(&ctx, &mut app, [1600.0, 900.0]));
         });
     }
 }

@@ -3,6 +3,7 @@
 pub mod app;
 pub mod backend;
 pub mod cli;
+pub mod headless;
 pub mod run;
 pub mod sources;
 pub mod store;

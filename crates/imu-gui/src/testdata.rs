@@ -4,10 +4,46 @@
 //! would (every ring full), so the drawing cost of the worst case can be measured without
 //! hardware or the simulator.
 
+use crate::app::GuiApp;
 use crate::backend::{
-    Batch, JointFrame, LinkHealth, ModuleFrame, ModuleHealth, PoseFrame, SegmentLine,
+    Batch, FeedError, FeedInfo, JointFrame, JointInfo, JointKind, LinkHealth, ModuleFrame,
+    ModuleHealth, PoseFrame, SegmentLine,
 };
 use crate::store::Store;
+
+/// A stream of 32 modules (`m0`…`m31`) at 1 kHz on a 31-joint chain, every fourth joint
+/// spherical: the largest network the protocol addresses.
+pub fn info_32_modules() -> FeedInfo {
+    FeedInfo {
+        label: "synthetic: 32 modules at 1 kHz".into(),
+        modules: (0..32).collect(),
+        module_names: (0..32).map(|i| format!("m{i}")).collect(),
+        joints: (0..31)
+            .map(|j| JointInfo {
+                name: format!("j{j}"),
+                kind: if j % 4 == 0 {
+                    JointKind::Spherical
+                } else {
+                    JointKind::Hinge
+                },
+            })
+            .collect(),
+        duration_s: None,
+        seekable: false,
+        paced: true,
+    }
+}
+
+/// An app that shows `info` as if connected, with a worker that opens nothing: the UI alone,
+/// fed by [`batch_at`] / [`fill_store`].
+pub fn app_showing(info: FeedInfo) -> GuiApp {
+    let mut app = GuiApp::with_opener(Box::new(|_| {
+        Err(FeedError::fatal("synthetic display data: no source"))
+    }));
+    app.store.reset(info.clone());
+    app.connected = Some(info);
+    app
+}
 
 /// One batch of `modules` modules' display samples at time `t_s`, with joint angles for every
 /// joint the store knows and a pose of a planar zig-zag chain.

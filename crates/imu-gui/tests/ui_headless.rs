@@ -3,42 +3,11 @@
 use std::time::Instant;
 
 use imu_gui::app::{GuiApp, ModuleSelection};
-use imu_gui::backend::{FeedError, FeedInfo, JointInfo, JointKind};
-use imu_gui::testdata::{batch_at, fill_store};
+use imu_gui::headless::{FrameTimes, frame};
+use imu_gui::testdata::{app_showing, batch_at, fill_store, info_32_modules};
 
 fn app_32() -> GuiApp {
-    let mut app = GuiApp::with_opener(Box::new(|_| Err(FeedError::fatal("test: no source"))));
-    let info = FeedInfo {
-        label: "test: 32 modules at 1 kHz".into(),
-        modules: (0..32).collect(),
-        module_names: (0..32).map(|i| format!("m{i}")).collect(),
-        joints: (0..31)
-            .map(|j| JointInfo {
-                name: format!("j{j}"),
-                kind: if j % 4 == 0 {
-                    JointKind::Spherical
-                } else {
-                    JointKind::Hinge
-                },
-            })
-            .collect(),
-        duration_s: None,
-        seekable: false,
-        paced: true,
-    };
-    app.store.reset(info.clone());
-    app.connected = Some(info);
-    app
-}
-
-fn input() -> egui::RawInput {
-    egui::RawInput {
-        screen_rect: Some(egui::Rect::from_min_size(
-            egui::Pos2::ZERO,
-            egui::vec2(1600.0, 900.0),
-        )),
-        ..Default::default()
-    }
+    app_showing(info_32_modules())
 }
 
 /// Measures (and prints) the CPU time of a full frame — egui pass plus tessellation — with every
@@ -60,22 +29,14 @@ fn frame_time_with_32_full_modules_is_measured() {
                 app.store.ingest(b);
             }
             let start = Instant::now();
-            let mut out = ctx.run_ui(input(), |ui| app.ui(ui, None));
-            out.textures_delta.clear();
-            let prims = ctx.tessellate(out.shapes, out.pixels_per_point);
-            let ms = start.elapsed().as_secs_f64() * 1000.0;
+            primitives = frame(&ctx, &mut app, [1600.0, 900.0]);
             if k >= 5 {
-                times_ms.push(ms);
+                times_ms.push(start.elapsed().as_secs_f64() * 1000.0);
             }
-            primitives = prims.len();
         }
-        times_ms.sort_by(f64::total_cmp);
-        let mean = times_ms.iter().sum::<f64>() / times_ms.len() as f64;
-        let p95 = times_ms[(times_ms.len() * 95 / 100).min(times_ms.len() - 1)];
+        let stats = FrameTimes::of(&times_ms).expect("frames measured");
         println!(
-            "frame time ({selection:?}, 32 modules, rings full, dev profile): mean {mean:.2} ms, p95 {p95:.2} ms, max {:.2} ms => {:.0} fps at the mean",
-            times_ms[times_ms.len() - 1],
-            1000.0 / mean
+            "frame time ({selection:?}, 32 modules, synthetic display data, rings full, dev profile): {stats}"
         );
         // The frame really drew the plots and the chain view.
         assert!(
