@@ -168,7 +168,7 @@ struct Cursor<'a> {
 }
 
 impl Cursor<'_> {
-    #[inline]
+    #[inline(always)]
     fn byte(&mut self, b: u8) {
         self.buf[self.pos] = b;
         self.pos += 1;
@@ -190,7 +190,7 @@ impl Cursor<'_> {
 
     /// `v` with `D` (≤ 9) digits after the point, rounded half away from zero; `nan` for
     /// non-finite values. `D` is a constant so the scaling divisions compile to multiplications.
-    #[inline]
+    #[inline(always)]
     fn fixed<const D: u32>(&mut self, v: f64) {
         if !v.is_finite() {
             self.bytes(b"nan");
