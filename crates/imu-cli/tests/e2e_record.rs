@@ -274,21 +274,44 @@ fn port_errors_are_clear() {
         Path::new("/tmp/imu-cli-never2.mcap"),
     );
     assert!(e.contains("serial port /dev/null"), "{e}");
-    // Forbidden: only testable without root (root may open anything).
+    // Forbidden: a port the user may not open. Root may open any device, so as root the
+    // binary runs as `nobody` (setpriv, util-linux) against a root-owned 0600 pty.
     let d = tmp("forbidden");
     let uid = Command::new("id")
         .arg("-u")
         .output()
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    if uid.as_ref().is_ok_and(|u| u == "0") {
-        eprintln!("skipping the forbidden-port check: running as root, which may open any device");
-    } else if let Some(pty) = pty_pair(&d) {
+    let as_root = uid.as_ref().is_ok_and(|u| u == "0");
+    if let Some(pty) = pty_pair(&d) {
         use std::os::unix::fs::PermissionsExt;
         let real = std::fs::canonicalize(&pty.output).unwrap();
-        std::fs::set_permissions(&real, std::fs::Permissions::from_mode(0o000)).unwrap();
+        let mode = if as_root { 0o600 } else { 0o000 };
+        std::fs::set_permissions(&real, std::fs::Permissions::from_mode(mode)).unwrap();
         let port = pty.output.to_str().unwrap();
-        let e = record_fails("--serial", port, &d.join("f.mcap"));
-        assert!(e.contains("permission denied"), "{e}");
+        let out = d.join("f.mcap");
+        if !as_root {
+            let e = record_fails("--serial", port, &out);
+            assert!(e.contains("permission denied"), "{e}");
+        } else {
+            let o = Command::new("setpriv")
+                .args(["--reuid=65534", "--regid=65534", "--clear-groups", bin()])
+                .args(["record", "--serial", port, "--out", out.to_str().unwrap()])
+                .output();
+            match o {
+                Err(e) => skip(&format!("forbidden-port check: cannot run setpriv ({e})")),
+                Ok(o) => {
+                    let e = String::from_utf8_lossy(&o.stderr);
+                    assert!(!o.status.success(), "a forbidden port must fail: {e}");
+                    assert!(!e.contains("panicked"), "{e}");
+                    assert!(
+                        e.contains(&format!("serial port {port}"))
+                            && e.contains("permission denied"),
+                        "{e}"
+                    );
+                    assert!(!out.exists(), "no output file for a port that never opened");
+                }
+            }
+        }
     }
     let e = record_fails("--can", "imu-cli-no-such-if0", &d.join("x.mcap"));
     assert!(e.contains("CAN interface imu-cli-no-such-if0"), "{e}");
