@@ -40,7 +40,18 @@ pub const MAX_WIRE_LEN: usize = MAX_ENCODED_LEN + 1;
 
 /// The frame CRC: CRC-32/ISO-HDLC (the zlib / Ethernet CRC-32: poly `0x04C11DB7`, init and
 /// xorout `0xFFFFFFFF`, reflected in and out, check value `0xCBF43926` for `"123456789"`).
-pub const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+///
+/// With the `std` feature the slice-by-16 implementation is used (16 KiB of tables; the CRC was
+/// a tenth of the host's replay time with one table); without it one 1 KiB table keeps
+/// microcontroller flash small. Both compute the same CRC.
+pub const CRC: Crc<u32, CrcTable> = Crc::<u32, CrcTable>::new(&CRC_32_ISO_HDLC);
+
+/// Lookup-table layout of [`CRC`].
+#[cfg(feature = "std")]
+pub type CrcTable = crc::Table<16>;
+/// Lookup-table layout of [`CRC`].
+#[cfg(not(feature = "std"))]
+pub type CrcTable = crc::Table<1>;
 
 /// Record content byte, bits 0–1: gyroscope kind.
 const GYRO_MASK: u8 = 0b11;
@@ -755,6 +766,23 @@ impl<const N: usize> FrameDecoder<N> {
                     rest = r;
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc_layout_computes_the_standard_crc32() {
+        assert_eq!(CRC.checksum(b"123456789"), 0xCBF4_3926);
+        // Whichever table layout the features chose, it agrees with the one-table CRC on
+        // every length (the slice-by-16 path splits at 16-byte blocks).
+        let one = Crc::<u32, crc::Table<1>>::new(&CRC_32_ISO_HDLC);
+        let data: [u8; 600] = core::array::from_fn(|i| (i * 7919 % 251) as u8);
+        for len in 0..data.len() {
+            assert_eq!(CRC.checksum(&data[..len]), one.checksum(&data[..len]), "len {len}");
         }
     }
 }
