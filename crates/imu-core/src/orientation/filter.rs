@@ -47,6 +47,9 @@ struct Lp2<const N: usize> {
     v: [f32; N],
     n: u32,
     t_s: f32,
+    /// Step coefficients of the last `(dt_s, tau_s)`: `[dt_s, tau_s, h, a, b, steps]`
+    /// (recomputed only when the step or the time constant changes).
+    coef: [f32; 6],
 }
 
 impl<const N: usize> Lp2<N> {
@@ -56,6 +59,7 @@ impl<const N: usize> Lp2<N> {
             v: [0.0; N],
             n: 0,
             t_s: 0.0,
+            coef: [f32::NAN; 6],
         }
     }
 
@@ -90,18 +94,28 @@ impl<const N: usize> Lp2<N> {
             }
             return self.x;
         }
-        let w = core::f32::consts::SQRT_2 / tau_s;
-        // Semi-implicit Euler is accurate and stable for w·h ≤ 0.5; a longer step (a gap, or a
-        // very short τ) is split, and beyond 16 sub-steps the filter settles on the input.
-        let steps = libm::ceilf(w * dt_s / 0.5).max(1.0);
+        if self.coef[0] != dt_s || self.coef[1] != tau_s {
+            let w = core::f32::consts::SQRT_2 / tau_s;
+            // Semi-implicit Euler is accurate and stable for w·h ≤ 0.5; a longer step (a gap,
+            // or a very short τ) is split, and beyond 16 sub-steps the filter settles on the
+            // input.
+            let steps = libm::ceilf(w * dt_s / 0.5).max(1.0);
+            let h = dt_s / steps;
+            self.coef = [
+                dt_s,
+                tau_s,
+                h,
+                w * w * h,
+                core::f32::consts::SQRT_2 * w * h,
+                steps,
+            ];
+        }
+        let [_, _, h, a, b, steps] = self.coef;
         if steps > 16.0 {
             self.x = *u;
             self.v = [0.0; N];
             return self.x;
         }
-        let h = dt_s / steps;
-        let a = w * w * h;
-        let b = core::f32::consts::SQRT_2 * w * h;
         for _ in 0..steps as u32 {
             for ((x, v), ui) in self.x.iter_mut().zip(self.v.iter_mut()).zip(u) {
                 *v += a * (ui - *x) - b * *v;
