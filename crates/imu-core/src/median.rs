@@ -142,6 +142,12 @@ impl<const N: usize> Median<N> {
 
     /// The lower-middle order statistic of the full window (insertion sort; N is small).
     fn median_of_full_window(&self) -> f32 {
+        if N == 3 {
+            // The thesis's window: branch-free (the sort's data-dependent branches were most
+            // of the pipeline's mispredictions). The window only holds finite values.
+            let (a, b, c) = (self.buf[0], self.buf[1], self.buf[2]);
+            return a.min(b).max(c.min(a.max(b)));
+        }
         let mut s = self.buf;
         for i in 1..N {
             let v = s[i];
