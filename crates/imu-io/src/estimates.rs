@@ -247,7 +247,9 @@ impl Cursor<'_> {
                 let pair = (frac % 100) as usize * 2;
                 frac /= 100;
                 i -= 2;
-                digits[i..i + 2].copy_from_slice(&DIGIT_PAIRS[pair..pair + 2]);
+                // Two stores, not a two-byte `copy_from_slice` (a `memcpy` call here).
+                digits[i] = DIGIT_PAIRS[pair];
+                digits[i + 1] = DIGIT_PAIRS[pair + 1];
             }
             if i == 1 {
                 digits[0] = b'0' + (frac % 10) as u8;
@@ -266,12 +268,14 @@ fn digits_right_aligned(tmp: &mut [u8; 20], mut v: u64) -> usize {
         let pair = (v % 100) as usize * 2;
         v /= 100;
         i -= 2;
-        tmp[i..i + 2].copy_from_slice(&DIGIT_PAIRS[pair..pair + 2]);
+        tmp[i] = DIGIT_PAIRS[pair];
+        tmp[i + 1] = DIGIT_PAIRS[pair + 1];
     }
     if v >= 10 {
         let pair = v as usize * 2;
         i -= 2;
-        tmp[i..i + 2].copy_from_slice(&DIGIT_PAIRS[pair..pair + 2]);
+        tmp[i] = DIGIT_PAIRS[pair];
+        tmp[i + 1] = DIGIT_PAIRS[pair + 1];
     } else {
         i -= 1;
         tmp[i] = b'0' + v as u8;

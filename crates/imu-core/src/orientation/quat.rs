@@ -74,6 +74,14 @@ pub fn sqrt(x: f32) -> f32 {
 #[inline]
 pub fn normalize(q: &Quat) -> Quat {
     let n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    let d = n2 - 1.0;
+    if libm::fabsf(d) < 1e-4 {
+        // Nearly unit (a renormalisation after a small rotation, the per-sample case): one
+        // Newton step from 1, `1/√n² ≈ 1 − d/2`, off by 3d²/8 < 4e-9 — below f32 resolution —
+        // instead of the three dependent steps of `inv_sqrt`.
+        let s = 1.0 - 0.5 * d;
+        return [q[0] * s, q[1] * s, q[2] * s, q[3] * s];
+    }
     let s = inv_sqrt(n2);
     if s == 0.0 {
         return IDENTITY;
