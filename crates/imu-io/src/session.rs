@@ -678,6 +678,12 @@ impl Session {
         self.tracker.as_ref()
     }
 
+    /// The tracker, mutable, once the sensor set is known: calibrations a front end applies to
+    /// a running session (gyro correction, hinge axis).
+    pub fn tracker_mut(&mut self) -> Option<&mut Tracker> {
+        self.tracker.as_mut()
+    }
+
     /// Link statistics.
     pub fn link_stats(&self) -> &LinkStats {
         &self.stats
