@@ -236,6 +236,9 @@ with short settings
 Peers run in the same criterion run on the same data (1 kHz motion with noise and spikes,
 `benches/src/lib.rs`): vqf-rs 0.3 (its default f64 build), uf-ahrs 0.2 VQF (f32), ahrs 0.8
 Madgwick (f32, β = 0.1). "vs ours" = peer time / our time (> 1: ours is faster).
+Our orientation filter integrates the gyro at every sample but corrects the inclination and the
+bias once per 5 ms block (`OriParams::correction_period_s`; every fifth sample at 1 kHz), while
+the VQF ports correct at every sample: part of the ratio is that schedule, not faster arithmetic.
 The decoder benchmarks (`proto/*`) are H1's `benches/benches/proto.rs`.
 
 {criterion_table(res)}
@@ -244,7 +247,8 @@ The decoder benchmarks (`proto/*`) are H1's `benches/benches/proto.rs`.
 
 Instructions counted with `-icount shift=0` and SysTick (one count = 40 instructions,
 checked every run: `{cal.replace('[release] ', '')}`), empty-loop baseline subtracted, averaged
-over 1 200 updates of moving data at 1 kHz. These are instructions, not cycles: on real
+over 1 200 updates of moving data at 1 kHz (for our orientation filter that averages four plain
+updates with one that closes a 5 ms correction block). These are instructions, not cycles: on real
 silicon loads, divisions and `vsqrt`/`vdiv` take more cycles. Outputs of every workload equal
 the host's (scripts/mcu_compare.py, f32 tolerance; in practice bit for bit).
 
