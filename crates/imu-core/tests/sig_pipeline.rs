@@ -5,13 +5,13 @@
 
 mod sig_common;
 
+use imu_core::SampleFlags;
 use imu_core::kalman::GyroBiasKfParams;
 use imu_core::pipeline::{
     BiasTracking, GyroModel, ModulePipeline, PipelineConfig, PipelineError, TimeUnwrapper,
 };
 use imu_core::rest::CalibrationCriteria;
 use imu_core::sensor::{Lis331dlh, Lpr503al};
-use imu_core::SampleFlags;
 use imu_proto::{GyroRaw, ModuleId, ModuleRecord, RecordFlags};
 use sig_common::{Rng, sample as si};
 

@@ -782,7 +782,11 @@ mod tests {
         let one = Crc::<u32, crc::Table<1>>::new(&CRC_32_ISO_HDLC);
         let data: [u8; 600] = core::array::from_fn(|i| (i * 7919 % 251) as u8);
         for len in 0..data.len() {
-            assert_eq!(CRC.checksum(&data[..len]), one.checksum(&data[..len]), "len {len}");
+            assert_eq!(
+                CRC.checksum(&data[..len]),
+                one.checksum(&data[..len]),
+                "len {len}"
+            );
         }
     }
 }
