@@ -346,3 +346,62 @@ fn irregular_sample_times_and_gaps() {
     assert!(b.flags.contains(SampleFlags::INVALID_VALUE));
     assert!(errors_deg(&a.quat_6d, &to_f64(&b.quat_6d)).0 < 0.5);
 }
+
+#[test]
+fn block_correction_schedule_matches_per_sample_correction_at_1khz() {
+    // The default corrects once per 5 ms block (every fifth sample at 1 kHz); `0` corrects at
+    // every sample, as VQF does. With a gyro bias to learn and external accelerations to
+    // reject, the two must agree closely and be equally accurate.
+    let sim = Sim {
+        rate_hz: 1000.0,
+        gyr_bias: [0.01, -0.015, 0.012],
+        with_mag: true,
+        seed: 11,
+        ..Sim::default()
+    };
+    let ext = |t: f64| {
+        let on = (20.0..22.0).contains(&t) || (70.0..71.0).contains(&t);
+        if on {
+            [3.0 * (9.0 * t).sin(), 2.0, 0.0]
+        } else {
+            [0.0; 3]
+        }
+    };
+    let steps = simulate(&sim, 120.0, rich_motion(0.6), ext, none);
+    let block = run(OriParams::default(), &steps);
+    let every = run(
+        OriParams {
+            correction_period_s: 0.0,
+            ..OriParams::default()
+        },
+        &steps,
+    );
+    assert_eq!(OriParams::default().correction_period_s, 0.005);
+    // After the first second: at the start the gravity reference is a running mean that moves
+    // fast, and a block holds each correction for 5 ms (up to 0.5° apart for a few samples).
+    let mut max_apart_deg = 0.0f64;
+    for (a, b) in block.iter().zip(&every).skip(1000) {
+        max_apart_deg = max_apart_deg.max(errors_deg(&a.quat, &to_f64(&b.quat)).0);
+    }
+    let (eb, ee) = (
+        total_errors_9d(&steps, &block),
+        total_errors_9d(&steps, &every),
+    );
+    let rms = |e: &[f64]| {
+        (e[10_000..].iter().map(|x| x * x).sum::<f64>() / (e.len() - 10_000) as f64).sqrt()
+    };
+    let (rb, re) = (rms(&eb), rms(&ee));
+    assert!(max_apart_deg < 0.05, "schedules {max_apart_deg}° apart");
+    assert!(
+        rb < 2.5 && (rb - re).abs() < 0.02,
+        "RMSE block {rb}°, every sample {re}°"
+    );
+    for k in 0..3 {
+        let d = (block.last().unwrap().bias_rad_s[k] - every.last().unwrap().bias_rad_s[k]).abs();
+        assert!(
+            d.to_degrees() < 0.01,
+            "bias axis {k} differs by {} °/s",
+            d.to_degrees()
+        );
+    }
+}
