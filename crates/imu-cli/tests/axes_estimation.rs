@@ -249,3 +249,75 @@ fn record_estimates_axes_online() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `calibrate` writes the axes of hinges the chain leaves without one, from the motion of the
+/// whole recording (chain5, 30 s, rest 0–1.02 s): only `Reliable` fits (h3, h4, h5; h2 is
+/// weakly excited and is reported, not written), each within 5° of the simulator's declared
+/// axis (measured when written: 0.9 / 3.8 / 2.6°), and `replay --calibration` then needs no
+/// estimate for them.
+#[test]
+fn calibrate_writes_hinge_axes_from_motion() {
+    let dir = tmp("axes-calibrate");
+    let (csv, chain, no_axis) = simulate(&dir, "chain5", 30.0);
+    let cal = dir.join("cal.toml");
+    let (_, err) = run_ok(&[
+        "calibrate".as_ref(),
+        csv.as_os_str(),
+        "--chain".as_ref(),
+        no_axis.as_os_str(),
+        "--rest".as_ref(),
+        "0:1.02".as_ref(),
+        "--out".as_ref(),
+        cal.as_os_str(),
+    ]);
+    assert!(
+        err.contains("joint 'h2': no axis written: the motion does not determine it"),
+        "{err}"
+    );
+    let written: toml::Table = std::fs::read_to_string(&cal).unwrap().parse().unwrap();
+    let declared: toml::Table = std::fs::read_to_string(&chain).unwrap().parse().unwrap();
+    let joints = written["joint"].as_table().expect("[joint] tables");
+    assert_eq!(
+        joints.keys().map(String::as_str).collect::<Vec<_>>(),
+        ["h3", "h4", "h5"]
+    );
+    let axis = |v: &toml::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_float().unwrap())
+            .collect()
+    };
+    for (name, entry) in joints {
+        let est = axis(&entry["axis"]);
+        let truth = declared["joint"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|j| j["name"].as_str() == Some(name.as_str()))
+            .map(|j| axis(&j["axis"]))
+            .unwrap();
+        let dot: f64 = est.iter().zip(&truth).map(|(a, b)| a * b).sum();
+        let angle = dot.abs().min(1.0).acos().to_degrees();
+        eprintln!("{name}: {angle:.2}° from the declared axis");
+        assert!(angle < 5.0, "{name}: {est:?} vs {truth:?} ({angle:.2}°)");
+    }
+    let (_, err) = run_ok(&[
+        "replay".as_ref(),
+        csv.as_os_str(),
+        "--chain".as_ref(),
+        no_axis.as_os_str(),
+        "--calibration".as_ref(),
+        cal.as_os_str(),
+        "--out".as_ref(),
+        dir.join("est.csv").as_os_str(),
+    ]);
+    for j in ["h3", "h4", "h5"] {
+        assert!(!err.contains(&format!("hinge {j}: estimated")), "{err}");
+    }
+    assert!(
+        err.contains("hinge h2"),
+        "h2 is still estimated by replay: {err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

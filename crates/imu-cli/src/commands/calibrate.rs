@@ -2,22 +2,26 @@
 //! segment with H2's static calibrator; from a single-axis move, each sensor's rotation axis
 //! (principal axis of the bias-corrected rate) and, per hinge joint turned alone: the sensor's
 //! mount when the chain declares the hinge axis (H3's Wahba/Kabsch alignment of the measured axis
-//! to the declared one), else the hinge axis itself. Written as the calibration file `record`,
-//! `replay` and the GUI accept.
+//! to the declared one), else the hinge axis itself. Hinges that the chain gives no axis and that
+//! no move segment calibrated get the axis the session estimated from the whole recording's
+//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). Written as the
+//! calibration file `record`, `replay` and the GUI accept.
 
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use imu_core::calib::alignment::{AlignmentAccumulator, DEFAULT_MIN_RATIO};
+use imu_core::calib::hinge::HingeVerdict;
 use imu_core::chain::Kind;
 use imu_core::pipeline::Calibration;
 use imu_core::rest::{CalibrationCriteria, StaticCalibrator};
 use imu_io::calibration::{CalibrationFile, JointCalibration, SensorCalibration, principal_axis};
-use imu_io::session::Session;
+use imu_io::session::{AxisEstimation, Session, SessionConfig};
 use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::CalibrateArgs;
+use crate::commands::replay::drive;
 use crate::common::session_config;
 
 /// Parses `START:END` (seconds).
@@ -52,6 +56,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     cfg.collect_ticks = true;
     cfg.mcap_samples = false;
     cfg.calibration = None; // measure from scratch
+    let axis_cfg = cfg.clone();
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
     let mut calibrators: Vec<StaticCalibrator> = Vec::new();
     let mut moves: Vec<Vec<[f32; 3]>> = Vec::new();
@@ -207,6 +212,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
             }
         }
     }
+    hinge_axes_from_motion(a, axis_cfg, &mut file)?;
     std::fs::write(&a.out, file.to_toml())
         .with_context(|| format!("{}: cannot write", a.out.display()))?;
     eprintln!(
@@ -215,5 +221,48 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
         file.sensor.len(),
         file.joint.len()
     );
+    Ok(())
+}
+
+/// Axes of the chain's axis-less hinges that no move segment calibrated, from the motion of the
+/// whole recording: a second pass collects clean rate pairs (`AxisEstimation::CollectOnly`, as
+/// `replay`'s first pass) and `imu_core::calib::hinge` fits them. Only `Reliable` fits are
+/// written; every such hinge gets a line on stderr.
+fn hinge_axes_from_motion(
+    a: &CalibrateArgs,
+    mut cfg: SessionConfig,
+    file: &mut CalibrationFile,
+) -> Result<()> {
+    if cfg.axis_estimation == AxisEstimation::Off {
+        return Ok(());
+    }
+    let mut source = open_file(&a.input)?;
+    cfg.axis_estimation = AxisEstimation::CollectOnly;
+    cfg.collect_ticks = false;
+    let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
+    if session.hinges_without_axis().is_empty() {
+        return Ok(());
+    }
+    drive(source.as_mut(), &mut session, |_, _| {})?;
+    for (name, r) in session.estimate_hinge_axes() {
+        if file.joint.contains_key(&name) {
+            continue;
+        }
+        match r {
+            Ok(e) if e.fit.verdict == HingeVerdict::Reliable => {
+                eprintln!(
+                    "joint '{name}': hinge axis from the motion: {}",
+                    e.describe()
+                );
+                file.joint
+                    .insert(name, JointCalibration { axis: e.axis_child });
+            }
+            Ok(e) => eprintln!(
+                "joint '{name}': no axis written: the motion does not determine it ({})",
+                e.describe()
+            ),
+            Err(why) => eprintln!("joint '{name}': no axis written: {why}"),
+        }
+    }
     Ok(())
 }
