@@ -200,6 +200,8 @@ pub struct CalibrationForm {
     pub save_path: String,
     /// Progress reported by the worker.
     pub state: CalibrationState,
+    /// What the running session uses beyond the defaults, one line each (from the worker).
+    pub active: Vec<String>,
 }
 
 impl Default for CalibrationForm {
@@ -211,6 +213,7 @@ impl Default for CalibrationForm {
             angle_deg: 90.0,
             save_path: format!("imu-gui-calibration-{}.toml", unix_secs()),
             state: CalibrationState::Idle,
+            active: Vec::new(),
         }
     }
 }
@@ -425,6 +428,7 @@ impl GuiApp {
                         self.push_notice(Level::Info, format!("Disconnected from {label}."));
                     }
                     self.connected = None;
+                    self.calibration.active.clear();
                     if matches!(self.recording, RecordingState::Recording { .. }) {
                         self.recording = RecordingState::Idle;
                     }
@@ -453,6 +457,7 @@ impl GuiApp {
                     self.recording = state;
                 }
                 Event::Calibration(state) => self.calibration.state = state,
+                Event::ActiveCalibration(lines) => self.calibration.active = lines,
                 Event::Notice(n) => self.push_notice(n.level, n.text),
             }
         }
@@ -743,6 +748,20 @@ impl GuiApp {
     fn calibration_ui(&mut self, ui: &mut Ui) {
         ui.heading("Calibration");
         let connected = self.connected.clone();
+        if connected.is_some() {
+            if self.calibration.active.is_empty() {
+                ui.label(RichText::new("Active in this session: none (defaults)").small());
+            } else {
+                ui.label(
+                    RichText::new("Active in this session:")
+                        .small()
+                        .color(Color32::from_rgb(90, 200, 90)),
+                );
+                for line in &self.calibration.active {
+                    ui.label(RichText::new(line).small().monospace());
+                }
+            }
+        }
         let state = self.calibration.state.clone();
         match state {
             CalibrationState::Collecting { kind, collected_s } => {

@@ -377,6 +377,10 @@ pub enum Event {
     Recording(RecordingState),
     /// Calibration progress.
     Calibration(CalibrationState),
+    /// What the running session uses beyond the defaults (a calibration file, results of the
+    /// guided calibrations applied live), one line each; sent on connecting and after each
+    /// calibration.
+    ActiveCalibration(Vec<String>),
     /// A message for the user.
     Notice(Notice),
 }
@@ -484,6 +488,12 @@ pub trait Feed: Send {
 
     /// Computes and applies the calibration; returns human-readable result lines.
     fn calibration_finish(&mut self) -> Result<Vec<String>, FeedError>;
+
+    /// What the running session uses beyond the defaults, one line each (see
+    /// [`Event::ActiveCalibration`]).
+    fn active_calibration(&self) -> Vec<String> {
+        Vec::new()
+    }
 
     /// Abandons the running calibration.
     fn calibration_cancel(&mut self);
@@ -722,6 +732,7 @@ impl Worker {
                         self.feed = Some(feed);
                         self.ended = false;
                         self.emit(Event::Connected(info));
+                        self.emit_active_calibration();
                     }
                     Err(e) => self.notice(Level::Error, e.message),
                 }
@@ -819,6 +830,13 @@ impl Worker {
             Err(e) => CalibrationState::Failed { reason: e.message },
         };
         self.emit(Event::Calibration(state));
+        self.emit_active_calibration();
+    }
+
+    fn emit_active_calibration(&self) {
+        if let Some(feed) = &self.feed {
+            self.emit(Event::ActiveCalibration(feed.active_calibration()));
+        }
     }
 
     fn stop_recording(&mut self) {

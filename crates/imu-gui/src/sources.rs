@@ -139,7 +139,10 @@ fn source_label(spec: &SourceSpec) -> String {
     }
 }
 
-fn open_parts(req: &ConnectRequest) -> Result<Opened, FeedError> {
+/// Opens the request's source and a session for it; `live` holds sensor calibrations made in
+/// the app so far, which override the request's calibration file (a session re-opened by a
+/// backward seek keeps them).
+fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, FeedError> {
     let label = source_label(&req.source);
     let mut cfg = SessionConfig {
         collect_ticks: true,
@@ -152,6 +155,12 @@ fn open_parts(req: &ConnectRequest) -> Result<Opened, FeedError> {
     if let Some(path) = &req.calibration {
         let (cal, _) = CalibrationFile::load(path)
             .map_err(|e| fatal("Cannot load the calibration file", e))?;
+        cfg.calibration = Some(cal);
+    }
+    if !live.sensor.is_empty() {
+        let mut cal = cfg.calibration.take().unwrap_or_default();
+        cal.sensor
+            .extend(live.sensor.iter().map(|(k, v)| (k.clone(), *v)));
         cfg.calibration = Some(cal);
     }
     let mut duration_s = None;
@@ -277,6 +286,15 @@ pub struct ImuIoFeed {
     calib_save_to: PathBuf,
     /// A recording's length being found in the background.
     duration_scan: Option<Receiver<Result<f64, FeedError>>>,
+    /// Sensor calibrations (gyro bias at rest) made in the app, by sensor name.
+    live_cal: CalibrationFile,
+    /// Gyro corrections from axis calibrations (the thesis's `k·M`, rows), by sensor name, with
+    /// the line describing each; handed to the tracker live and again after a re-open.
+    gyro_corrections: std::collections::BTreeMap<String, ([[f32; 3]; 3], String)>,
+    /// Corrections not yet on the tracker (it exists once the sensor set is known).
+    corrections_pending: bool,
+    /// Lines describing the live bias calibrations, by sensor name.
+    bias_lines: std::collections::BTreeMap<String, String>,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -295,7 +313,7 @@ impl ImuIoFeed {
             source,
             session,
             info,
-        } = open_parts(req)?;
+        } = open_parts(req, &CalibrationFile::default())?;
         let duration_scan = match &req.source {
             SourceSpec::Replay { path } => scan_duration(path),
             _ => None,
@@ -317,7 +335,43 @@ impl ImuIoFeed {
             calib: None,
             calib_save_to: PathBuf::new(),
             duration_scan,
+            live_cal: CalibrationFile::default(),
+            gyro_corrections: std::collections::BTreeMap::new(),
+            corrections_pending: false,
+            bias_lines: std::collections::BTreeMap::new(),
         })
+    }
+
+    /// Hands the axis calibrations' gyro corrections to the tracker once it exists.
+    fn apply_corrections(&mut self) -> Result<(), FeedError> {
+        if !self.corrections_pending {
+            return Ok(());
+        }
+        let names = self.session.sensor_names();
+        // Until the sensor set is known there is no tracker and the chain cannot be matched.
+        let Ok(segment_sensor) = self.session.chain().match_sensors(&names) else {
+            return Ok(());
+        };
+        let Some(tracker) = self.session.tracker_mut() else {
+            return Ok(());
+        };
+        for (name, (rows, _)) in &self.gyro_corrections {
+            let segment = names
+                .iter()
+                .position(|n| n == name)
+                .and_then(|sensor| segment_sensor.iter().position(|&s| s == sensor));
+            if let Some(segment) = segment {
+                tracker
+                    .set_gyro_correction(segment, Some(*rows))
+                    .map_err(|e| {
+                        FeedError::recoverable(format!(
+                            "Cannot apply the gyro correction of {name}: {e}."
+                        ))
+                    })?;
+            }
+        }
+        self.corrections_pending = false;
+        Ok(())
     }
 
     fn module_of(&self, sensor: usize) -> u8 {
@@ -529,6 +583,7 @@ impl Feed for ImuIoFeed {
                     self.session
                         .feed(event)
                         .map_err(|e| fatal(&format!("Processing {} failed", self.info.label), e))?;
+                    self.apply_corrections()?;
                     self.take_ticks(out);
                 }
                 Ok(None) => {
@@ -637,10 +692,16 @@ impl Feed for ImuIoFeed {
         }
         let t_s = t_s.max(0.0);
         if t_s < self.now_s || self.ended {
+            if self.calib.is_some() {
+                return Err(FeedError::recoverable(
+                    "Finish or cancel the calibration before seeking back.",
+                ));
+            }
             // Processing is stateful (orientations integrate): start over and run up to t_s.
             let Opened {
                 source, session, ..
-            } = open_parts(&self.req)?;
+            } = open_parts(&self.req, &self.live_cal)?;
+            self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
             self.t0_s = None;
@@ -648,7 +709,6 @@ impl Feed for ImuIoFeed {
             self.ended = false;
             self.ended_sink = None;
             self.rates.clear();
-            self.calib = None;
         }
         self.skip_until_s = Some(t_s);
         self.last_display_s = f64::NEG_INFINITY;
@@ -741,6 +801,14 @@ impl Feed for ImuIoFeed {
                             ));
                             let mut sc = SensorCalibration::from_pipeline(&p.calibration());
                             sc.rest_samples = Some(c.samples);
+                            self.bias_lines.insert(
+                                name.clone(),
+                                format!(
+                                    "{name}: gyro bias [{:+.3}, {:+.3}, {:+.3}] °/s from rest, since {:.1} s",
+                                    b[0], b[1], b[2], self.now_s
+                                ),
+                            );
+                            self.live_cal.sensor.insert(name.clone(), sc);
                             file.sensor.insert(name, sc);
                         }
                         Some(Err(e)) => lines.push(format!("{name}: refused — {e}")),
@@ -777,15 +845,34 @@ impl Feed for ImuIoFeed {
                     axis[0], axis[1], axis[2]
                 ));
                 match peaks.finish((true_angle_deg as f32).to_radians()) {
-                    Ok(c) => lines.push(format!(
-                        "{name}: thesis x/y correction β = {:.2}°, s = {:+.0}, k = {:.4} (peaks {:.1}°, {:.1}°)",
-                        c.beta_rad.to_degrees(),
-                        c.s,
-                        c.k,
-                        peaks.peak_rad[0].to_degrees(),
-                        peaks.peak_rad[1].to_degrees()
-                    )),
-                    Err(e) => lines.push(format!("{name}: thesis x/y correction not possible — {e}")),
+                    Ok(c) => {
+                        lines.push(format!(
+                            "{name}: thesis x/y correction β = {:.2}°, s = {:+.0}, k = {:.4} (peaks {:.1}°, {:.1}°)",
+                            c.beta_rad.to_degrees(),
+                            c.s,
+                            c.k,
+                            peaks.peak_rad[0].to_degrees(),
+                            peaks.peak_rad[1].to_degrees()
+                        ));
+                        // Applied to the running tracker: its estimates use the corrected
+                        // rates from now on (and after a re-open by a backward seek).
+                        let line = format!(
+                            "{name}: gyro x/y corrected by k·M (β = {:.2}°, k = {:.4}), since {:.1} s",
+                            c.beta_rad.to_degrees(),
+                            c.k,
+                            self.now_s
+                        );
+                        self.gyro_corrections
+                            .insert(name.clone(), (c.matrix3(), line));
+                        self.corrections_pending = true;
+                        self.apply_corrections()?;
+                        lines.push(format!(
+                            "{name}: correction applied to the running session (not stored in the file, which keeps the axis)"
+                        ));
+                    }
+                    Err(e) => {
+                        lines.push(format!("{name}: thesis x/y correction not possible — {e}"))
+                    }
                 }
                 let mut sc = sensor
                     .and_then(|i| self.session.pipeline(i))
@@ -806,6 +893,16 @@ impl Feed for ImuIoFeed {
             Err(e) => lines.push(format!("could not save {}: {e}", path.display())),
         }
         Ok(lines)
+    }
+
+    fn active_calibration(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        if let Some(path) = &self.req.calibration {
+            lines.push(format!("calibration file {}", path.display()));
+        }
+        lines.extend(self.bias_lines.values().cloned());
+        lines.extend(self.gyro_corrections.values().map(|(_, l)| l.clone()));
+        lines
     }
 
     fn calibration_cancel(&mut self) {

@@ -6,11 +6,10 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{
-    connect_replay, connect_sim, disconnect, harness, record_for, step_until, stop_recording,
-    temp_dir,
+    calibration_result, connect_replay, connect_sim, disconnect, drag_position_to, harness,
+    oldest_t_s, record_for, start_axis_calibration, step_until, stop_recording, temp_dir,
 };
 use egui_kittest::kittest::Queryable;
-use imu_gui::backend::CalibrationState;
 
 #[test]
 fn recording_replays_at_full_speed_seeks_and_pauses() {
@@ -85,16 +84,7 @@ fn bias_calibration_at_rest_is_guided_and_saved() {
     h.state_mut().calibration.save_path = out.display().to_string();
     h.step();
     h.get_by_label("Start calibration").click();
-    step_until(&mut h, 60.0, "the calibration to finish", true, |a| {
-        matches!(
-            a.calibration.state,
-            CalibrationState::Done { .. } | CalibrationState::Failed { .. }
-        )
-    });
-    let state = h.state().calibration.state.clone();
-    let CalibrationState::Done { summary, .. } = state else {
-        panic!("calibration failed: {state:?}")
-    };
+    let summary = calibration_result(&mut h);
     assert!(summary.iter().any(|l| l.contains("bias")), "{summary:?}");
     h.step();
     assert!(h.query_by_label_contains("Calibration applied").is_some());
@@ -114,15 +104,7 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
     step_until(&mut h, 60.0, "module 2", true, |a| {
         a.store.active_modules().contains(&2)
     });
-    h.state_mut().calibration.axis = true;
-    h.state_mut().calibration.module = 2;
-    h.state_mut().calibration.angle_deg = 90.0;
-    h.state_mut().calibration.save_path = out.display().to_string();
-    h.step();
-    h.get_by_label("Start calibration").click();
-    step_until(&mut h, 30.0, "collection to start", true, |a| {
-        matches!(a.calibration.state, CalibrationState::Collecting { .. })
-    });
+    start_axis_calibration(&mut h, 2, 90.0, &out);
     // The guidance names the module and the angle.
     h.step();
     assert!(h.query_by_label_contains("Rotate module 2").is_some());
@@ -130,16 +112,7 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
     step_until(&mut h, 120.0, "the move to be over", true, |a| a.ended);
     h.step();
     h.get_by_label("Finish").click();
-    step_until(&mut h, 30.0, "the result", true, |a| {
-        matches!(
-            a.calibration.state,
-            CalibrationState::Done { .. } | CalibrationState::Failed { .. }
-        )
-    });
-    let state = h.state().calibration.state.clone();
-    let CalibrationState::Done { summary, .. } = state else {
-        panic!("axis calibration failed: {state:?}")
-    };
+    let summary = calibration_result(&mut h);
     assert!(
         summary.iter().any(|l| l.contains("rotation axis")),
         "{summary:?}"
@@ -155,5 +128,118 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
         .expect("move_axis saved");
     let norm = axis.iter().map(|v| v * v).sum::<f32>().sqrt();
     assert!((norm - 1.0).abs() < 1e-3, "axis {axis:?} is not unit");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Live axis calibration test: collection starts just before j5 starts to turn (6.6 s), so the
+/// residual gyro bias integrates over little more than the move ...
+const MOVE_START_S: f64 = 6.4;
+/// ... and ends just after its −90° peak (8.06 s).
+const PEAK_S: f64 = 8.1;
+
+/// Runs thesis experiment 1 (joint j5 turns 0 → −90° from 6.6 to 8.06 s and back to 0 by 9.6 s;
+/// module 2 on the wrist) paused: seeks to [`MOVE_START_S`], optionally starts an axis
+/// calibration of module 2 there, seeks to [`PEAK_S`], finishes the calibration, then plays to
+/// the end at full speed. Returns the app's active-calibration lines and j5's estimated change
+/// from [`PEAK_S`] to the end (the return move, truly +90°), degrees.
+fn exp1_with_axis_calibration(calibrate: bool, save_to: &std::path::Path) -> (Vec<String>, f64) {
+    let mut h = harness();
+    connect_sim(&mut h, "fanuc-exp1", 0);
+    step_until(&mut h, 60.0, "module 2", true, |a| {
+        a.store.active_modules().contains(&2)
+    });
+    h.get_by_label("Pause").click();
+    h.step();
+    drag_position_to(&mut h, MOVE_START_S);
+    step_until(&mut h, 60.0, "the seek to the move", true, |a| {
+        oldest_t_s(a).is_some_and(|t| (t - MOVE_START_S).abs() < 0.1)
+    });
+    if calibrate {
+        start_axis_calibration(&mut h, 2, 90.0, save_to);
+    }
+    drag_position_to(&mut h, PEAK_S);
+    step_until(&mut h, 60.0, "the seek to the peak", true, |a| {
+        oldest_t_s(a).is_some_and(|t| (t - PEAK_S).abs() < 0.1)
+            && a.store.joints.iter().all(|j| !j.samples.is_empty())
+    });
+    let j5_at = |app: &imu_gui::GuiApp, last: bool| {
+        let j = app
+            .store
+            .joints
+            .iter()
+            .find(|j| j.name == "j5")
+            .expect("joint j5");
+        let (t, a) = if last {
+            *j.samples.last().expect("j5 angles")
+        } else {
+            *j.samples.iter().next().expect("j5 angles")
+        };
+        (t, f64::from(a[0].to_degrees()))
+    };
+    let (t_peak, peak_deg) = j5_at(h.state(), false);
+    if calibrate {
+        h.get_by_label("Finish").click();
+        let summary = calibration_result(&mut h);
+        println!("{}", summary.join("\n"));
+        assert!(
+            summary
+                .iter()
+                .any(|l| l.contains("applied to the running session")),
+            "{summary:?}"
+        );
+        step_until(&mut h, 30.0, "the active calibration", true, |a| {
+            !a.calibration.active.is_empty()
+        });
+        // The panel shows it.
+        h.step();
+        assert!(
+            h.query_by_label_contains("Active in this session:")
+                .is_some()
+        );
+        assert!(h.query_by_label_contains("corrected by k·M").is_some());
+    }
+    h.get_by_label("full speed").click();
+    h.get_by_label("Resume").click();
+    step_until(&mut h, 120.0, "the end of the run", true, |a| a.ended);
+    let (t_end, end_deg) = j5_at(h.state(), true);
+    println!(
+        "calibrated {calibrate}: j5 {peak_deg:.3}° at {t_peak:.2} s -> {end_deg:.3}° at {t_end:.2} s"
+    );
+    (h.state().calibration.active.clone(), end_deg - peak_deg)
+}
+
+#[test]
+fn axis_calibration_is_applied_to_the_running_session() {
+    let dir = temp_dir("axis-live");
+    let out = dir.join("axis.toml");
+    let (active_plain, plain_deg) = exp1_with_axis_calibration(false, &out);
+    let (active, calibrated_deg) = exp1_with_axis_calibration(true, &out);
+    println!("return move of j5 (truly +90°): {plain_deg:.3}° without, {calibrated_deg:.3}° with");
+    assert!(active_plain.is_empty(), "{active_plain:?}");
+    assert!(
+        active
+            .iter()
+            .any(|l| l.starts_with("s2: gyro x/y corrected by k·M")),
+        "{active:?}"
+    );
+    // The same data and processing up to the peak; from there the tracker integrates module
+    // 2's rates about x scaled by k·cos β ≈ k, so the return move grows by about (k − 1)·90°.
+    let k: f64 = active
+        .iter()
+        .find_map(|l| l.split("k = ").nth(1))
+        .and_then(|r| r.split(')').next())
+        .and_then(|k| k.parse().ok())
+        .expect("k in the active calibration line");
+    let expected = (k - 1.0) * plain_deg;
+    let change = calibrated_deg - plain_deg;
+    println!("k = {k}: the return move changed by {change:.3}°, (k - 1)·move = {expected:.3}°");
+    assert!(
+        (k - 1.0).abs() > 1e-3,
+        "k = {k}: a correction too small to see"
+    );
+    assert!(
+        (change - expected).abs() < 0.3 * expected.abs() + 0.05,
+        "the correction changed the return move by {change}°, expected about {expected}° (k = {k})"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

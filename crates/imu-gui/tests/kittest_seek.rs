@@ -6,9 +6,8 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{connect_replay, harness, step_until};
+use common::{connect_replay, drag_position_to, harness, oldest_t_s, step_until};
 use egui_kittest::kittest::Queryable;
-use imu_gui::GuiApp;
 use imu_gui::sources::recording_duration_s;
 
 /// A committed fixture (simulator-made, see fixtures/README.md).
@@ -43,22 +42,6 @@ fn recording_length_is_found_for_every_file_kind() {
     let e = recording_duration_s(&empty).unwrap_err().message;
     assert!(e.contains("empty.bin") && e.contains("no timestamp"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The oldest display sample still held (the history restarts at a seek).
-fn oldest_t_s(app: &GuiApp) -> Option<f64> {
-    app.store
-        .modules
-        .iter()
-        .filter_map(|r| r.iter().next().map(|f| f.t_s))
-        .reduce(f64::min)
-}
-
-/// Moves the position slider to `t_s` the way assistive technology does (a SetValue request).
-fn drag_position_to(h: &mut egui_kittest::Harness<'static, GuiApp>, t_s: f64) {
-    h.get_by_role_and_label(egui::accesskit::Role::Slider, "position s")
-        .set_value_accesskit(t_s);
-    h.step();
 }
 
 /// Plays `name` at real time and moves the position slider to each of `targets` in turn

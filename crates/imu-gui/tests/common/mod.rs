@@ -9,7 +9,7 @@ use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use imu_gui::GuiApp;
 use imu_gui::app::SourceKind;
-use imu_gui::backend::{Level, RecordingState};
+use imu_gui::backend::{CalibrationState, Level, RecordingState};
 
 /// A harness around a fresh app, large enough for every panel.
 pub fn harness() -> Harness<'static, GuiApp> {
@@ -118,4 +118,55 @@ pub fn stop_recording(h: &mut Harness<'static, GuiApp>) {
 pub fn disconnect(h: &mut Harness<'static, GuiApp>) {
     h.get_by_label("Disconnect").click();
     step_until(h, 30.0, "disconnect", true, |a| a.connected.is_none());
+}
+
+/// The oldest display sample still held by any module (the history restarts at a seek).
+pub fn oldest_t_s(app: &GuiApp) -> Option<f64> {
+    app.store
+        .modules
+        .iter()
+        .filter_map(|r| r.iter().next().map(|f| f.t_s))
+        .reduce(f64::min)
+}
+
+/// Moves the playback position slider to `t_s` the way assistive technology does (a SetValue
+/// request), which seeks.
+pub fn drag_position_to(h: &mut Harness<'static, GuiApp>, t_s: f64) {
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "position s")
+        .set_value_accesskit(t_s);
+    h.step();
+}
+
+/// Sets the calibration form to an axis calibration of `module` by `angle_deg`, saved to
+/// `save_to`, clicks Start calibration and waits until collection runs.
+pub fn start_axis_calibration(
+    h: &mut Harness<'static, GuiApp>,
+    module: u8,
+    angle_deg: f64,
+    save_to: &Path,
+) {
+    h.state_mut().calibration.axis = true;
+    h.state_mut().calibration.module = module;
+    h.state_mut().calibration.angle_deg = angle_deg;
+    h.state_mut().calibration.save_path = save_to.display().to_string();
+    h.step();
+    h.get_by_label("Start calibration").click();
+    step_until(h, 30.0, "collection to start", true, |a| {
+        matches!(a.calibration.state, CalibrationState::Collecting { .. })
+    });
+}
+
+/// Waits for the running calibration's result; returns its summary lines (fails when it
+/// failed).
+pub fn calibration_result(h: &mut Harness<'static, GuiApp>) -> Vec<String> {
+    step_until(h, 60.0, "the calibration result", true, |a| {
+        matches!(
+            a.calibration.state,
+            CalibrationState::Done { .. } | CalibrationState::Failed { .. }
+        )
+    });
+    match h.state().calibration.state.clone() {
+        CalibrationState::Done { summary, .. } => summary,
+        state => panic!("calibration failed: {state:?}"),
+    }
 }
