@@ -8,6 +8,8 @@
 //! pipelines) and H3's single-axis correction, plus imu-io's principal-axis fit.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, TryRecvError};
 use std::time::{Duration, Instant};
 
@@ -60,6 +62,11 @@ pub fn serial_ports() -> Result<Vec<String>, String> {
 /// corrupt part-way gives the length of its readable part; one without any timestamp is an
 /// error naming the file.
 pub fn recording_duration_s(path: &Path) -> Result<f64, FeedError> {
+    scan_length(path, &AtomicBool::new(false))
+}
+
+/// [`recording_duration_s`], giving up as soon as `stop` is set.
+fn scan_length(path: &Path, stop: &AtomicBool) -> Result<f64, FeedError> {
     let what = |e: &dyn std::fmt::Display| {
         FeedError::recoverable(format!(
             "Cannot find the length of {}: {e}. Seeking by slider is unavailable.",
@@ -76,6 +83,9 @@ pub fn recording_duration_s(path: &Path) -> Result<f64, FeedError> {
         }
     };
     loop {
+        if stop.load(Ordering::Relaxed) {
+            return Err(what(&"the recording was closed before its end was read"));
+        }
         match source.next_event(Duration::ZERO) {
             Ok(Some(event)) => match event {
                 SourceEvent::SerialBytes { t_ns: Some(t), .. } => see(t as f64 * 1e-9),
@@ -105,18 +115,33 @@ pub fn recording_duration_s(path: &Path) -> Result<f64, FeedError> {
     }
 }
 
-/// Finds a recording's length in a background thread; the answer arrives on the receiver.
-fn scan_duration(path: &Path) -> Option<Receiver<Result<f64, FeedError>>> {
-    let (tx, rx) = mpsc::channel();
-    let path = path.to_path_buf();
-    std::thread::Builder::new()
-        .name("imu-gui-scan".into())
-        .spawn(move || {
-            // The feed may be gone by the time the scan ends; then nobody needs the answer.
-            let _ = tx.send(recording_duration_s(&path));
-        })
-        .ok()
-        .map(|_| rx)
+/// A recording's length being found in a background thread.
+struct LengthScan {
+    answer: Receiver<Result<f64, FeedError>>,
+    /// Set when the feed closes first: the thread stops reading.
+    stop: Arc<AtomicBool>,
+}
+
+impl LengthScan {
+    fn start(path: &Path) -> Option<Self> {
+        let (tx, answer) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (path, thread_stop) = (path.to_path_buf(), Arc::clone(&stop));
+        std::thread::Builder::new()
+            .name("imu-gui-scan".into())
+            .spawn(move || {
+                // Nobody needs the answer once the feed is gone.
+                let _ = tx.send(scan_length(&path, &thread_stop));
+            })
+            .ok()
+            .map(|_| Self { answer, stop })
+    }
+}
+
+impl Drop for LengthScan {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
 }
 
 fn fatal(context: &str, e: impl std::fmt::Display) -> FeedError {
@@ -285,7 +310,7 @@ pub struct ImuIoFeed {
     calib: Option<CalibRun>,
     calib_save_to: PathBuf,
     /// A recording's length being found in the background.
-    duration_scan: Option<Receiver<Result<f64, FeedError>>>,
+    duration_scan: Option<LengthScan>,
     /// Sensor calibrations (gyro bias at rest) made in the app, by sensor name.
     live_cal: CalibrationFile,
     /// Gyro corrections from axis calibrations (the thesis's `k·M`, rows), by sensor name, with
@@ -315,7 +340,7 @@ impl ImuIoFeed {
             info,
         } = open_parts(req, &CalibrationFile::default())?;
         let duration_scan = match &req.source {
-            SourceSpec::Replay { path } => scan_duration(path),
+            SourceSpec::Replay { path } => LengthScan::start(path),
             _ => None,
         };
         Ok(Self {
@@ -666,7 +691,7 @@ impl Feed for ImuIoFeed {
     }
 
     fn take_duration(&mut self) -> Option<Result<f64, FeedError>> {
-        let answer = match self.duration_scan.as_ref()?.try_recv() {
+        let answer = match self.duration_scan.as_ref()?.answer.try_recv() {
             Ok(answer) => answer,
             Err(TryRecvError::Empty) => return None,
             Err(TryRecvError::Disconnected) => Err(FeedError::recoverable(format!(
