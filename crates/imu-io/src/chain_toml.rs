@@ -6,7 +6,12 @@
 //! - `[[segment]] module = N` — the network module address (0–31) carrying the segment's sensor.
 //!   Raw recordings (serial captures, candump logs, MCAP raw channels) name a module's sensor
 //!   `m<N>` unless a segment claims module `N`, in which case it takes the segment's `sensor` name;
-//! - `[[joint]] method = "thesis" | "orientation" | "constrained" | "fused" | "best"` — estimator per joint.
+//! - `[[joint]] method = "thesis" | "orientation" | "constrained" | "fused" | "best"` — estimator per joint;
+//! - `[[segment]] rigid_with = "NAME"` — this segment's sensor sits on the same rigid body as the
+//!   segment `NAME` (its `mount` says how): the sensors' gyro axes are fused by least squares into
+//!   one body rate ([`imu_core::tracker::Tracker::set_rigid_group`]), which is how two 2-axis
+//!   modules on one link give a 3-D rate (the thesis's experiments 6–7). Relations chain into
+//!   groups (`b` with `a`, `c` with `b` = one group `a, b, c`).
 //!
 //! Unknown keys are errors (a misspelt `snesor` would otherwise be silently ignored). Every error
 //! names the file, the line and the key, e.g. `arm.toml:7: key 'joint[0].kind': ...`.
@@ -39,6 +44,7 @@ struct SegmentToml {
     length: Option<f32>,
     offset: Option<[f32; 3]>,
     module: Option<u8>,
+    rigid_with: Option<Spanned<String>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -63,6 +69,9 @@ pub struct LoadedChain {
     pub text: String,
     /// Per segment: the module address from `module = N`, if given.
     pub modules: Vec<Option<u8>>,
+    /// Groups of segments that are one rigid body (from `rigid_with`), each sorted, at least two
+    /// segments, disjoint.
+    pub rigid_groups: Vec<Vec<usize>>,
 }
 
 impl LoadedChain {
@@ -78,6 +87,7 @@ impl LoadedChain {
             path: PathBuf::from("<independent>"),
             text: String::new(),
             modules: vec![None; sensors.len()],
+            rigid_groups: Vec::new(),
         })
     }
 
@@ -237,11 +247,55 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
         b.add_joint(&def).map_err(map_chain)?;
     }
     let spec = b.build().map_err(map_chain)?;
+    // Rigid groups: union of the `rigid_with` relations.
+    let n = file.segment.len();
+    let mut group_of: Vec<usize> = (0..n).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for (i, seg) in file.segment.iter().enumerate() {
+        let Some(other) = &seg.get_ref().rigid_with else {
+            continue;
+        };
+        let at = Some(line_of(text, other.span().start));
+        let key = format!("segment[{i}].rigid_with");
+        let Some(j) = file
+            .segment
+            .iter()
+            .position(|s| s.get_ref().name == *other.get_ref())
+        else {
+            return Err(toml_err(
+                at,
+                key,
+                format!("'{}' is not a segment of this chain", other.get_ref()),
+            ));
+        };
+        if j == i {
+            return Err(toml_err(
+                at,
+                key,
+                "a segment cannot be rigid with itself".into(),
+            ));
+        }
+        let (a, b) = (root(&mut group_of, i), root(&mut group_of, j));
+        group_of[a.max(b)] = a.min(b);
+    }
+    let roots: Vec<usize> = (0..n).map(|i| root(&mut group_of, i)).collect();
+    let rigid_groups: Vec<Vec<usize>> = (0..n)
+        .filter(|&r| roots[r] == r)
+        .map(|r| (0..n).filter(|&k| roots[k] == r).collect::<Vec<_>>())
+        .filter(|g| g.len() > 1)
+        .collect();
     Ok(LoadedChain {
         spec,
         path: path.to_path_buf(),
         text: text.to_string(),
         modules,
+        rigid_groups,
     })
 }
 
@@ -395,5 +449,47 @@ axis = [1.0, 0.0, 0.0]
         assert!(e.contains("no segments"), "{e}");
         let e = err(&GOOD.replace("module = 2", "module = 40"));
         assert!(e.contains("segment[0].module"), "{e}");
+    }
+
+    #[test]
+    fn rigid_with_makes_groups_and_names_its_errors() {
+        let text = r#"
+[[segment]]
+name = "a"
+sensor = "s0"
+
+[[segment]]
+name = "b"
+sensor = "s1"
+rigid_with = "a"
+
+[[segment]]
+name = "c"
+sensor = "s2"
+
+[[segment]]
+name = "d"
+sensor = "s3"
+rigid_with = "b"
+"#;
+        let c = parse_chain(Path::new("c.toml"), text).unwrap();
+        assert_eq!(c.rigid_groups, vec![vec![0, 1, 3]]);
+        assert!(
+            parse_chain(Path::new("c.toml"), GOOD)
+                .unwrap()
+                .rigid_groups
+                .is_empty()
+        );
+        let e = err(&text.replace("rigid_with = \"b\"", "rigid_with = \"x\""));
+        assert!(
+            e.starts_with("c.toml:18: key 'segment[3].rigid_with'")
+                && e.contains("'x' is not a segment"),
+            "{e}"
+        );
+        let e = err(&text.replace("rigid_with = \"a\"", "rigid_with = \"b\""));
+        assert!(
+            e.contains("segment[1].rigid_with") && e.contains("itself"),
+            "{e}"
+        );
     }
 }

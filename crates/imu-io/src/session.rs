@@ -795,11 +795,17 @@ impl Session {
             }
         }
         self.segment_sensor = self.chain.match_sensors(&names)?;
-        let tracker =
+        let mut tracker =
             Tracker::new(&self.chain.spec, &self.cfg.tracker).map_err(|e| Error::Core {
                 origin: self.chain.path.display().to_string(),
                 message: e.to_string(),
             })?;
+        for group in &self.chain.rigid_groups {
+            tracker.set_rigid_group(group).map_err(|e| Error::Core {
+                origin: format!("{}: rigid_with", self.chain.path.display()),
+                message: e.to_string(),
+            })?;
+        }
         for (seg, &sensor) in self.segment_sensor.iter().enumerate() {
             self.sensors[sensor].tracker_index = Some(seg);
         }
@@ -1678,6 +1684,7 @@ pub fn apply_calibration(chain: &LoadedChain, cal: &CalibrationFile) -> Result<L
         path: chain.path.clone(),
         text: chain.text.clone(),
         modules: chain.modules.clone(),
+        rigid_groups: chain.rigid_groups.clone(),
     })
 }
 

@@ -409,7 +409,7 @@ impl Scenario {
     /// The chain in the TOML layout of FORMATS.md §3 (for `--chain` files next to a recording).
     pub fn chain_toml(&self) -> String {
         let mut s = format!("# chain of scenario {} (written by imu-sim)\n", self.name);
-        for seg in &self.segments {
+        for (i, seg) in self.segments.iter().enumerate() {
             let q = seg.mount.quaternion();
             s += &format!(
                 "\n[[segment]]\nname = \"{}\"\nsensor = \"{}\"\nmodule = {}\nmount = [{:.9}, {:.9}, {:.9}, {:.9}]\n",
@@ -421,6 +421,16 @@ impl Scenario {
                 q.j,
                 q.k
             );
+            // A segment rigid with an earlier one names it (chain_toml's `rigid_with`).
+            if let Some(first) = self
+                .rigid_groups
+                .iter()
+                .find(|g| g.contains(&i))
+                .and_then(|g| g.iter().min())
+                .filter(|&&f| f != i)
+            {
+                s += &format!("rigid_with = \"{}\"\n", self.segments[*first].name);
+            }
         }
         for j in &self.joints {
             s += &format!(
