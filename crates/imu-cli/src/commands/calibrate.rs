@@ -16,12 +16,12 @@ use imu_core::chain::Kind;
 use imu_core::pipeline::Calibration;
 use imu_core::rest::{CalibrationCriteria, StaticCalibrator};
 use imu_io::calibration::{CalibrationFile, JointCalibration, SensorCalibration, principal_axis};
-use imu_io::session::{AxisEstimation, Session, SessionConfig};
+use imu_io::session::{Session, SessionConfig};
 use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::CalibrateArgs;
-use crate::commands::replay::drive;
+use crate::commands::replay::hinge_axes_over_file;
 use crate::common::session_config;
 
 /// Parses `START:END` (seconds).
@@ -230,21 +230,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
 /// written; every such hinge gets a line on stderr.
 fn hinge_axes_from_motion(
     a: &CalibrateArgs,
-    mut cfg: SessionConfig,
+    cfg: SessionConfig,
     file: &mut CalibrationFile,
 ) -> Result<()> {
-    if cfg.axis_estimation == AxisEstimation::Off {
+    let Some(estimates) = hinge_axes_over_file(&a.input, &cfg)? else {
         return Ok(());
-    }
-    let mut source = open_file(&a.input)?;
-    cfg.axis_estimation = AxisEstimation::CollectOnly;
-    cfg.collect_ticks = false;
-    let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
-    if session.hinges_without_axis().is_empty() {
-        return Ok(());
-    }
-    drive(source.as_mut(), &mut session, |_, _| {})?;
-    for (name, r) in session.estimate_hinge_axes() {
+    };
+    for (name, r) in estimates {
         if file.joint.contains_key(&name) {
             continue;
         }

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{AxisEstimation, ErrorTable, Session, SessionConfig};
+use imu_io::session::{AxisEstimation, ErrorTable, HingeAxisEstimate, Session, SessionConfig};
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::ReplayArgs;
@@ -102,19 +102,10 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
 /// anyway, with a warning. Prints the axes and the quality figures to stderr (unless `quiet`;
 /// warnings always).
 fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> Result<()> {
-    if cfg.axis_estimation == AxisEstimation::Off {
+    let Some(estimates) = hinge_axes_over_file(&a.input, cfg)? else {
         return Ok(());
-    }
-    let mut source = open_file(&a.input)?;
-    let mut first = cfg.clone();
-    first.axis_estimation = AxisEstimation::CollectOnly;
-    first.collect_ticks = false;
-    let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    if session.hinges_without_axis().is_empty() {
-        return Ok(());
-    }
-    drive(source.as_mut(), &mut session, |_, _| {})?;
-    for (name, r) in session.estimate_hinge_axes() {
+    };
+    for (name, r) in estimates {
         match r {
             Ok(est) => {
                 if est.fit.verdict == HingeVerdict::Reliable {
@@ -138,6 +129,29 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
     // Everything estimable was estimated from the whole file.
     cfg.axis_estimation = AxisEstimation::Off;
     Ok(())
+}
+
+/// One hinge's name and its fit (or why there is none).
+pub type HingeFit = (String, std::result::Result<HingeAxisEstimate, String>);
+
+/// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis: one
+/// pass of the session pipeline in [`AxisEstimation::CollectOnly`] (clean gyro and acc pairs,
+/// no tracker, no rows), then `imu_core::calib::hinge` per hinge. `None` when axis estimation
+/// is off or every hinge has an axis.
+pub fn hinge_axes_over_file(input: &Path, cfg: &SessionConfig) -> Result<Option<Vec<HingeFit>>> {
+    if cfg.axis_estimation == AxisEstimation::Off {
+        return Ok(None);
+    }
+    let mut source = open_file(input)?;
+    let mut first = cfg.clone();
+    first.axis_estimation = AxisEstimation::CollectOnly;
+    first.collect_ticks = false;
+    let mut session = Session::new(first, source.info(), source.csv_layout())?;
+    if session.hinges_without_axis().is_empty() {
+        return Ok(None);
+    }
+    drive(source.as_mut(), &mut session, |_, _| {})?;
+    Ok(Some(session.estimate_hinge_axes()))
 }
 
 /// Entry point.
