@@ -4,7 +4,7 @@
 use imu_core::chain::{ChainBuilder, ChainError, ChainSpec, JointDef, JointKind, SegmentDef};
 use imu_core::kalman::AccKfParams;
 use imu_core::orientation::{OriFilter, OriOutput, OriParams};
-use imu_core::pipeline::{Calibration, ModulePipeline, PipelineConfig};
+use imu_core::pipeline::{Calibration, ModulePipeline, PipelineConfig, PipelineError};
 use imu_core::tracker::{JointAngles, Tracker, TrackerConfig};
 use imu_core::types::STANDARD_GRAVITY_M_S2;
 use imu_core::{ImuSample, SampleFlags};
@@ -143,43 +143,70 @@ fn sample_out(o: &ImuSample, errors: u32, out: &mut [f32]) -> usize {
     8
 }
 
-/// Ours: H2's `ModulePipeline::process_sample` (SI entry: median(3) on the gyro, bias removal,
-/// rest detection, low-pass bias tracking, thesis gyro KF; `PipelineConfig::default()`) on
-/// sensor 0.
+/// A `ModulePipeline` on sensor 0 with its last output and error count (what the pipeline
+/// workloads share).
 #[derive(Debug)]
-pub struct Pipeline {
+struct PipelineRun {
     p: ModulePipeline,
     last: ImuSample,
     errors: u32,
 }
 
-impl Workload for Pipeline {
-    const NAME: &'static str = "pipeline";
-    fn new(_: &Vectors<'_>) -> Self {
+// The helpers are inlined so that each workload's counted step stays the code it was when
+// written out per workload (out of line: +2 instructions per pipeline update measured).
+impl PipelineRun {
+    #[inline(always)]
+    fn new(config: PipelineConfig) -> Self {
         Self {
-            p: ModulePipeline::new(PipelineConfig::default()),
+            p: ModulePipeline::new(config),
             last: ImuSample::empty(0),
             errors: 0,
         }
     }
-    fn step(&mut self, samples: &[VecSample]) {
-        match self.p.process_sample(&sample_of(&samples[0])) {
+
+    /// Keeps a pipeline result: the clean sample, or one more error.
+    #[inline(always)]
+    fn keep(&mut self, result: Result<ImuSample, PipelineError>) {
+        match result {
             Ok(o) => self.last = o,
             Err(_) => self.errors += 1,
         }
     }
+
+    /// One SI sample through `process_sample`.
+    #[inline(always)]
+    fn process(&mut self, s: &VecSample) {
+        let result = self.p.process_sample(&sample_of(s));
+        self.keep(result);
+    }
+
     fn report(&self, out: &mut [f32]) -> usize {
         sample_out(&self.last, self.errors, out)
     }
 }
 
+/// Ours: H2's `ModulePipeline::process_sample` (SI entry: median(3) on the gyro, bias removal,
+/// rest detection, low-pass bias tracking, thesis gyro KF; `PipelineConfig::default()`) on
+/// sensor 0.
+#[derive(Debug)]
+pub struct Pipeline(PipelineRun);
+
+impl Workload for Pipeline {
+    const NAME: &'static str = "pipeline";
+    fn new(_: &Vectors<'_>) -> Self {
+        Self(PipelineRun::new(PipelineConfig::default()))
+    }
+    fn step(&mut self, samples: &[VecSample]) {
+        self.0.process(&samples[0]);
+    }
+    fn report(&self, out: &mut [f32]) -> usize {
+        self.0.report(out)
+    }
+}
+
 /// Ours: the same pipeline with the thesis accelerometer KF on as well (gyro KF + acc KF).
 #[derive(Debug)]
-pub struct PipelineAccKf {
-    p: ModulePipeline,
-    last: ImuSample,
-    errors: u32,
-}
+pub struct PipelineAccKf(PipelineRun);
 
 impl Workload for PipelineAccKf {
     const NAME: &'static str = "pipeline_acc_kf";
@@ -188,26 +215,18 @@ impl Workload for PipelineAccKf {
             acc_rest_mean_m_s2: [0.0, 0.0, STANDARD_GRAVITY_M_S2],
             ..Calibration::NONE
         };
-        let cfg = PipelineConfig {
+        Self(PipelineRun::new(PipelineConfig {
             acc_kf: Some(AccKfParams::default()),
             calibration,
             ..PipelineConfig::default()
-        };
-        Self {
-            p: ModulePipeline::new(cfg),
-            last: ImuSample::empty(0),
-            errors: 0,
-        }
+        }))
     }
     fn step(&mut self, samples: &[VecSample]) {
-        match self.p.process_sample(&sample_of(&samples[0])) {
-            Ok(o) => self.last = o,
-            Err(_) => self.errors += 1,
-        }
+        self.0.process(&samples[0]);
     }
     fn report(&self, out: &mut [f32]) -> usize {
-        let n = sample_out(&self.last, self.errors, out);
-        match self.p.acc_kf() {
+        let n = self.0.report(out);
+        match self.0.p.acc_kf() {
             Some(kf) => {
                 for (i, k) in kf.iter().enumerate() {
                     out[n + i] = k.velocity_m_s();
@@ -223,20 +242,16 @@ impl Workload for PipelineAccKf {
 /// then as [`Pipeline`]) on sensor 0.
 #[derive(Debug)]
 pub struct PipelineRaw {
-    p: ModulePipeline,
+    run: PipelineRun,
     seq: u8,
-    last: ImuSample,
-    errors: u32,
 }
 
 impl Workload for PipelineRaw {
     const NAME: &'static str = "pipeline_raw";
     fn new(_: &Vectors<'_>) -> Self {
         Self {
-            p: ModulePipeline::new(PipelineConfig::default()),
+            run: PipelineRun::new(PipelineConfig::default()),
             seq: 0,
-            last: ImuSample::empty(0),
-            errors: 0,
         }
     }
     fn step(&mut self, samples: &[VecSample]) {
@@ -247,13 +262,11 @@ impl Workload for PipelineRaw {
         rec.acc = Some(s.acc_raw);
         rec.gyro = Some(GyroRaw::Adc2(s.gyr_adc));
         self.seq = self.seq.wrapping_add(1);
-        match self.p.process_record(&rec, u64::from(s.t_us)) {
-            Ok(o) => self.last = o,
-            Err(_) => self.errors += 1,
-        }
+        let result = self.run.p.process_record(&rec, u64::from(s.t_us));
+        self.run.keep(result);
     }
     fn report(&self, out: &mut [f32]) -> usize {
-        sample_out(&self.last, self.errors, out)
+        self.run.report(out)
     }
 }
 
@@ -265,49 +278,42 @@ fn ori_out(o: &OriOutput, out: &mut [f32]) -> usize {
     12
 }
 
-/// Ours: H4's `OriFilter::update` with `OriParams::six_d()` (gyro + accelerometer) on sensor 0.
+/// Ours: H4's `OriFilter::update` on sensor 0: with `OriParams::default()` (gyro +
+/// accelerometer + magnetometer) when `MAG`, otherwise `OriParams::six_d()` (gyro +
+/// accelerometer; the sample's magnetometer is blanked).
 #[derive(Debug)]
-pub struct Orientation6d {
+pub struct Orientation<const MAG: bool> {
     f: OriFilter,
     last: Option<OriOutput>,
 }
 
-impl Workload for Orientation6d {
-    const NAME: &'static str = "orientation6d";
+/// The 6D orientation workload.
+pub type Orientation6d = Orientation<false>;
+/// The 9D orientation workload.
+pub type Orientation9d = Orientation<true>;
+
+impl<const MAG: bool> Workload for Orientation<MAG> {
+    const NAME: &'static str = if MAG {
+        "orientation9d"
+    } else {
+        "orientation6d"
+    };
     fn new(_: &Vectors<'_>) -> Self {
         Self {
-            f: OriFilter::new(OriParams::six_d()),
+            f: OriFilter::new(if MAG {
+                OriParams::default()
+            } else {
+                OriParams::six_d()
+            }),
             last: None,
         }
     }
     fn step(&mut self, samples: &[VecSample]) {
         let mut s = sample_of(&samples[0]);
-        s.mag = [f32::NAN; 3];
-        self.last = Some(self.f.update(&s));
-    }
-    fn report(&self, out: &mut [f32]) -> usize {
-        self.last.as_ref().map_or(0, |o| ori_out(o, out))
-    }
-}
-
-/// Ours: H4's `OriFilter::update` with `OriParams::default()` (gyro + accelerometer +
-/// magnetometer) on sensor 0.
-#[derive(Debug)]
-pub struct Orientation9d {
-    f: OriFilter,
-    last: Option<OriOutput>,
-}
-
-impl Workload for Orientation9d {
-    const NAME: &'static str = "orientation9d";
-    fn new(_: &Vectors<'_>) -> Self {
-        Self {
-            f: OriFilter::new(OriParams::default()),
-            last: None,
+        if !MAG {
+            s.mag = [f32::NAN; 3];
         }
-    }
-    fn step(&mut self, samples: &[VecSample]) {
-        self.last = Some(self.f.update(&sample_of(&samples[0])));
+        self.last = Some(self.f.update(&s));
     }
     fn report(&self, out: &mut [f32]) -> usize {
         self.last.as_ref().map_or(0, |o| ori_out(o, out))
@@ -374,7 +380,25 @@ pub fn read_joint_angles(t: &Tracker) -> f32 {
     sum
 }
 
-fn tracker_out(t: &Tracker, errors: u32, out: &mut [f32]) -> usize {
+/// A tracker on the [`build_chain`] chain of `links` links, if the vectors have that many
+/// sensors (and the chain builds).
+// Inlined: out of line, it changes LTO's inlining around the tracker and with it the counted
+// chain steps (+2.5 instructions per link measured).
+#[inline(always)]
+fn chain_tracker(v: &Vectors<'_>, links: usize, config: &TrackerConfig) -> Option<Tracker> {
+    (v.sensors >= links)
+        .then(|| build_chain(links).ok())
+        .flatten()
+        .and_then(|c| Tracker::new(&c, config).ok())
+}
+
+/// Reports the tracker's joint angles, the last sensor's quaternion and the error count; a
+/// single NaN when there is no tracker.
+fn tracker_out(t: Option<&Tracker>, errors: u32, out: &mut [f32]) -> usize {
+    let Some(t) = t else {
+        out[0] = f32::NAN;
+        return 1;
+    };
     let mut n = 0;
     for j in 0..t.joint_count() {
         out[n] = match t.joint_angles(j) {
@@ -419,11 +443,10 @@ impl<const LINKS: usize, const THESIS: bool> Workload for Chain<LINKS, THESIS> {
         } else {
             TrackerConfig::default()
         };
-        let t = (v.sensors >= LINKS)
-            .then(|| build_chain(LINKS).ok())
-            .flatten()
-            .and_then(|c| Tracker::new(&c, &cfg).ok());
-        Self { t, errors: 0 }
+        Self {
+            t: chain_tracker(v, LINKS, &cfg),
+            errors: 0,
+        }
     }
     fn step(&mut self, samples: &[VecSample]) {
         let Some(t) = self.t.as_mut() else { return };
@@ -435,13 +458,7 @@ impl<const LINKS: usize, const THESIS: bool> Workload for Chain<LINKS, THESIS> {
         core::hint::black_box(read_joint_angles(t));
     }
     fn report(&self, out: &mut [f32]) -> usize {
-        match &self.t {
-            Some(t) => tracker_out(t, self.errors, out),
-            None => {
-                out[0] = f32::NAN;
-                1
-            }
-        }
+        tracker_out(self.t.as_ref(), self.errors, out)
     }
 }
 
@@ -464,10 +481,7 @@ impl Workload for Firmware {
     const NAME: &'static str = "firmware_6links";
     const UNITS_PER_STEP: usize = FIRMWARE_LINKS;
     fn new(v: &Vectors<'_>) -> Self {
-        let t = (v.sensors >= FIRMWARE_LINKS)
-            .then(|| build_chain(FIRMWARE_LINKS).ok())
-            .flatten()
-            .and_then(|c| Tracker::new(&c, &TrackerConfig::default()).ok());
+        let t = chain_tracker(v, FIRMWARE_LINKS, &TrackerConfig::default());
         Self {
             pipes: [ModulePipeline::new(PipelineConfig::default()); FIRMWARE_LINKS],
             filters: [OriFilter::new(OriParams::six_d()); FIRMWARE_LINKS],
@@ -496,11 +510,10 @@ impl Workload for Firmware {
         core::hint::black_box(read_joint_angles(t));
     }
     fn report(&self, out: &mut [f32]) -> usize {
-        let Some(t) = &self.t else {
-            out[0] = f32::NAN;
-            return 1;
-        };
-        let n = tracker_out(t, self.errors, out);
+        let n = tracker_out(self.t.as_ref(), self.errors, out);
+        if self.t.is_none() {
+            return n;
+        }
         out[n..n + 4].copy_from_slice(&self.last_quat);
         n + 4
     }
