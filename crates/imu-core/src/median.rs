@@ -145,8 +145,13 @@ impl<const N: usize> Median<N> {
         if N == 3 {
             // The thesis's window: branch-free (the sort's data-dependent branches were most
             // of the pipeline's mispredictions). The window only holds finite values.
+            // Plain selects rather than `f32::min`/`max`: x86 turns them into `minss`/`maxss`,
+            // and the Cortex-M4F (no `vminnm`) into a compare and a conditional move, without
+            // the NaN handling `min`/`max` need there.
             let (a, b, c) = (self.buf[0], self.buf[1], self.buf[2]);
-            return a.min(b).max(c.min(a.max(b)));
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            let m = if c < hi { c } else { hi };
+            return if m > lo { m } else { lo };
         }
         let mut s = self.buf;
         for i in 1..N {
