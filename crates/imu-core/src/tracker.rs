@@ -835,7 +835,12 @@ impl Tracker {
             flags.insert(SampleFlags::GAP_BEFORE);
         }
 
-        let abs_now = self.segment_abs(sensor);
+        // The held pose, needed only to start this sensor's own integration.
+        let abs_now = if self.sensors[sensor].started {
+            UnitQuaternion::identity()
+        } else {
+            self.segment_abs(sensor)
+        };
         let cfg = self.cfg;
         let state = &mut self.sensors[sensor];
         if state.filtered {
