@@ -568,16 +568,7 @@ impl Source for SerialSource {
                 t_ns: Some(self.start.elapsed().as_nanos() as u64),
                 bytes: self.buf[..n].to_vec(),
             })),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(Some(SourceEvent::Idle))
-            }
+            Err(e) if no_data_yet(&e) => Ok(Some(SourceEvent::Idle)),
             Err(e) => Err(Error::Port {
                 port: self.settings.path.clone(),
                 kind: PortErrorKind::Other,
@@ -585,6 +576,16 @@ impl Source for SerialSource {
             }),
         }
     }
+}
+
+/// A read error that only means "nothing arrived in time" (the port or socket stays usable).
+fn no_data_yet(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::Interrupted
+    )
 }
 
 /// Live SocketCAN interface (Linux).
@@ -650,16 +651,7 @@ impl Source for CanSource {
                     None => Ok(Some(SourceEvent::Idle)),
                 }
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(Some(SourceEvent::Idle))
-            }
+            Err(e) if no_data_yet(&e) => Ok(Some(SourceEvent::Idle)),
             Err(e) => Err(Error::Can {
                 iface: self.iface.clone(),
                 message: format!("read failed: {e}"),
