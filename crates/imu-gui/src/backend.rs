@@ -476,6 +476,12 @@ pub trait Feed: Send {
         None
     }
 
+    /// Warnings that arose while processing since the last call, each once per source: a
+    /// module whose samples the pipeline refuses, for example.
+    fn take_warnings(&mut self) -> Vec<String> {
+        Vec::new()
+    }
+
     /// Starts collecting data for a calibration.
     fn calibration_start(
         &mut self,
@@ -801,15 +807,19 @@ impl Worker {
         true
     }
 
-    /// Passes a newly found stream length on to the UI.
+    /// Passes a newly found stream length and new processing warnings on to the UI.
     fn check_duration(&mut self) {
         let Some(feed) = self.feed.as_mut() else {
             return;
         };
+        let warnings = feed.take_warnings();
         match feed.take_duration() {
             None => {}
             Some(Ok(duration_s)) => self.emit(Event::Duration { duration_s }),
             Some(Err(e)) => self.notice(Level::Warning, e.message),
+        }
+        for w in warnings {
+            self.notice(Level::Warning, w);
         }
     }
 

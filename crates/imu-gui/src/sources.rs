@@ -320,6 +320,9 @@ pub struct ImuIoFeed {
     corrections_pending: bool,
     /// Lines describing the live bias calibrations, by sensor name.
     bias_lines: std::collections::BTreeMap<String, String>,
+    /// Sensors whose refused samples were already reported (once per source, also across a
+    /// re-open for a backward seek).
+    refusals_reported: std::collections::BTreeSet<String>,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -360,6 +363,7 @@ impl ImuIoFeed {
             calib: None,
             calib_save_to: PathBuf::new(),
             duration_scan,
+            refusals_reported: std::collections::BTreeSet::new(),
             live_cal: CalibrationFile::default(),
             gyro_corrections: std::collections::BTreeMap::new(),
             corrections_pending: false,
@@ -574,6 +578,28 @@ impl ImuIoFeed {
 }
 
 impl Feed for ImuIoFeed {
+    fn take_warnings(&mut self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (name, st) in self.session.sensor_stats() {
+            if st.rejected == 0 || self.refusals_reported.contains(&name) {
+                continue;
+            }
+            let why = st.last_rejection.as_deref().unwrap_or("no reason given");
+            let mut text = format!(
+                "Module {name}: the pipeline refuses its samples ({} so far): {why}.",
+                st.rejected
+            );
+            if why.contains("model mismatch") {
+                text.push_str(
+                    " A raw capture is decoded with the thesis module's hardware model; for a capture of other modules (e.g. one written by `imu-cli simulate`), open its .mcap or .csv instead, or use `imu-cli replay --scenario NAME`.",
+                );
+            }
+            out.push(text);
+            self.refusals_reported.insert(name);
+        }
+        out
+    }
+
     fn info(&self) -> FeedInfo {
         self.info.clone()
     }

@@ -9,7 +9,10 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{connect_sim, errors, harness, record_for, require_external, step_until, temp_dir};
+use common::{
+    connect_replay, connect_sim, errors, harness, record_for, require_external, step_until,
+    temp_dir,
+};
 use egui_kittest::kittest::Queryable;
 use imu_gui::app::SourceKind;
 use imu_gui::backend::RecordingState;
@@ -202,4 +205,59 @@ fn serial_port_that_vanishes_mid_recording_keeps_the_file() {
     }
     assert!(n > 10, "only {n} messages kept");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A raw capture of modules the thesis hardware model does not describe (3-axis digital gyros):
+/// every sample is refused, and the UI says which module, why, and what to open instead,
+/// instead of an empty plot and "end of the recording".
+#[test]
+fn refused_samples_of_a_raw_capture_are_explained() {
+    use imu_proto::{GyroRaw, ModuleId, ModuleRecord};
+    let dir = temp_dir("kittest-refused");
+    let path = dir.join("digital.bin");
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; imu_proto::serial::MAX_WIRE_LEN];
+    for k in 0..400u32 {
+        let t_us = 10_000 * k;
+        let mut rec = ModuleRecord::empty(ModuleId::new(4).unwrap(), t_us);
+        rec.sample_seq = k as u8;
+        rec.acc = Some([0, 0, 16_000]);
+        rec.gyro = Some(GyroRaw::Digital3([3, -2, 1]));
+        let n = imu_proto::serial::encode_frame(k as u16, t_us, &[rec], &mut buf).unwrap();
+        bytes.extend_from_slice(&buf[..n]);
+    }
+    std::fs::write(&path, bytes).unwrap();
+    let mut h = harness();
+    connect_replay(&mut h, &path);
+    step_until(
+        &mut h,
+        30.0,
+        "a warning about refused samples",
+        false,
+        |a| {
+            a.notices
+                .iter()
+                .any(|n| n.text.contains("refuses its samples"))
+        },
+    );
+    let text = h
+        .state()
+        .notices
+        .iter()
+        .find(|n| n.text.contains("refuses its samples"))
+        .map(|n| n.text.clone())
+        .unwrap();
+    assert!(
+        text.contains("Module m4") && text.contains("model mismatch") && text.contains(".mcap"),
+        "{text}"
+    );
+    assert_eq!(
+        h.state()
+            .notices
+            .iter()
+            .filter(|n| n.text.contains("refuses its samples"))
+            .count(),
+        1,
+        "reported once"
+    );
 }
