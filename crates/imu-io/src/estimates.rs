@@ -244,12 +244,9 @@ impl Cursor<'_> {
             let digits = &mut self.buf[self.pos..end];
             let mut i = d;
             while i >= 2 {
-                let pair = (frac % 100) as usize * 2;
-                frac /= 100;
                 i -= 2;
-                // Two stores, not a two-byte `copy_from_slice` (a `memcpy` call here).
-                digits[i] = DIGIT_PAIRS[pair];
-                digits[i + 1] = DIGIT_PAIRS[pair + 1];
+                put_pair(digits, i, frac % 100);
+                frac /= 100;
             }
             if i == 1 {
                 digits[0] = b'0' + (frac % 10) as u8;
@@ -259,23 +256,28 @@ impl Cursor<'_> {
     }
 }
 
+/// Writes the two decimal digits of `pair` (< 100) at `dst[at..at + 2]`: two stores, not a
+/// two-byte `copy_from_slice` (a `memcpy` call on this path).
+#[inline(always)]
+fn put_pair(dst: &mut [u8], at: usize, pair: u32) {
+    let p = pair as usize * 2;
+    dst[at] = DIGIT_PAIRS[p];
+    dst[at + 1] = DIGIT_PAIRS[p + 1];
+}
+
 /// Writes the decimal digits of `v` at the end of `tmp`; returns the index of the first digit
 /// (`v = 0` writes one `0`). Positions before it are left as they were.
 #[inline]
 fn digits_right_aligned(tmp: &mut [u8; 20], mut v: u64) -> usize {
     let mut i = tmp.len();
     while v >= 100 {
-        let pair = (v % 100) as usize * 2;
-        v /= 100;
         i -= 2;
-        tmp[i] = DIGIT_PAIRS[pair];
-        tmp[i + 1] = DIGIT_PAIRS[pair + 1];
+        put_pair(tmp, i, (v % 100) as u32);
+        v /= 100;
     }
     if v >= 10 {
-        let pair = v as usize * 2;
         i -= 2;
-        tmp[i] = DIGIT_PAIRS[pair];
-        tmp[i + 1] = DIGIT_PAIRS[pair + 1];
+        put_pair(tmp, i, v as u32);
     } else {
         i -= 1;
         tmp[i] = b'0' + v as u8;
