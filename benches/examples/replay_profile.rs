@@ -13,7 +13,14 @@ fn main() -> anyhow::Result<()> {
     let capture = imu_benches::serial_capture(32, 1000.0, seconds);
     let chunks = capture.chunks(4096).map(<[u8]>::to_vec).collect();
     let session = imu_benches::replay_session()?;
+    let start = std::time::Instant::now();
     let rows = imu_benches::run_replay(session, chunks)?;
-    println!("replayed {seconds} s of 32 modules at 1 kHz: {rows} rows");
+    let took_s = start.elapsed().as_secs_f64();
+    println!(
+        "replayed {seconds} s of 32 modules at 1 kHz: {rows} rows in {:.1} ms ({:.0}x real time; \
+         one run, not a benchmark: criterion io/replay is the measurement)",
+        took_s * 1e3,
+        f64::from(seconds) / took_s
+    );
     Ok(())
 }

@@ -513,6 +513,9 @@ struct SensorState {
     filter: OriFilter,
     /// Latest filter output.
     ori: Option<OriOutput>,
+    /// `own` has not been integrated since the sensor started: nothing read it (a lone root
+    /// on its filter); it is re-seeded from the filter the moment something needs it.
+    own_stale: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -553,6 +556,8 @@ pub struct Tracker {
     /// Rigid-body groups: `rigid[i]` = bit mask of the segments rigidly joined with `i`
     /// (including `i`), 0 = alone.
     rigid: [u32; MAX_LINKS],
+    /// Bit i set = segment i's `mount` is exactly the identity (its rotations are skipped).
+    mount_identity: u32,
 }
 
 fn resolve_method(method: JointMethod, kind: Kind) -> Option<ActiveMethod> {
@@ -674,6 +679,7 @@ impl Tracker {
             correction: None,
             filter: OriFilter::new(cfg.filter),
             ori: None,
+            own_stale: false,
         };
         let x = Vector3::x();
         let mut joints = [JointState {
@@ -728,7 +734,14 @@ impl Tracker {
             joints,
             child_joints: [0; MAX_LINKS],
             rigid: [0; MAX_LINKS],
+            mount_identity: 0,
         };
+        for (i, seg) in chain.segments().iter().enumerate() {
+            let q = seg.mount.quaternion();
+            if q.w == 1.0 && q.i == 0.0 && q.j == 0.0 && q.k == 0.0 {
+                t.mount_identity |= 1 << i;
+            }
+        }
         for (j, joint) in chain.joints().iter().enumerate() {
             t.child_joints[joint.parent] |= 1 << j;
         }
@@ -809,8 +822,9 @@ impl Tracker {
             }
         }
         // Calibrated gyro correction (sensor frame); absent axes stay absent for the filter.
-        let mut corrected = *sample;
-        if let Some(a) = self.sensors[sensor].correction {
+        let mut corrected;
+        let sample = if let Some(a) = self.sensors[sensor].correction {
+            corrected = *sample;
             let wc = a * Vector3::from(w);
             w = wc.into();
             for (k, v) in corrected.gyr_rad_s.iter_mut().enumerate() {
@@ -818,10 +832,16 @@ impl Tracker {
                     *v = w[k];
                 }
             }
-        }
-        let sample = &corrected;
+            &corrected
+        } else {
+            sample
+        };
         let mount = self.chain.segments()[sensor].mount;
-        let mut w_seg = mount * Vector3::from(w);
+        let mut w_seg = if self.mount_identity & (1 << sensor) != 0 {
+            Vector3::from(w)
+        } else {
+            mount * Vector3::from(w)
+        };
         let mut missing_eff = missing;
         let members = self.rigid[sensor];
         if members != 0
@@ -842,6 +862,23 @@ impl Tracker {
             self.segment_abs(sensor)
         };
         let cfg = self.cfg;
+        // A lone root on its filter: nothing reads its own gyro integration (its orientation is
+        // the filter's), so that is skipped until the filter stops being its source (an axis
+        // goes missing) — then it restarts from the filter's orientation.
+        let lone_filter_root = self.rigid[sensor] == 0
+            && self.child_joints[sensor] == 0
+            && self.chain.parent_joint(sensor).is_none()
+            && self.sensors[sensor].filtered
+            && {
+                // `ever_missing_axes` as it will be after this sample.
+                let s = &self.sensors[sensor];
+                let ever = s.ever_missing_axes | missing;
+                match cfg.root_source {
+                    RootSource::Filter => true,
+                    RootSource::Gyro => false,
+                    RootSource::Auto => cfg.roots_from_filter() && ever == 0,
+                }
+            };
         let state = &mut self.sensors[sensor];
         if state.filtered {
             let out = state.filter.update(sample);
@@ -907,6 +944,15 @@ impl Tracker {
             if state.started {
                 state.own.restart(&w_seg, &zero);
             }
+        } else if lone_filter_root {
+            state.own_stale = true;
+        } else if state.own_stale {
+            let q = state
+                .ori
+                .map_or(state.own.q_pc, |o| from_array(&o.quat) * mount.inverse());
+            state.own = SpatialJoint::new(q);
+            state.own.restart(&w_seg, &zero);
+            state.own_stale = false;
         } else {
             match dt_s {
                 Some(dt) if !gap => {
@@ -1324,14 +1370,27 @@ impl Tracker {
     /// World orientation of root segment `i` from its source.
     fn root_rotation(&self, i: usize) -> UnitQuaternion<f32> {
         let s = &self.sensors[i];
-        let filter_ok = match self.cfg.root_source {
+        match s.ori {
+            Some(o) if self.root_uses_filter(i) => {
+                if self.mount_identity & (1 << i) != 0 {
+                    from_array(&o.quat)
+                } else {
+                    from_array(&o.quat) * self.chain.segments()[i].mount.inverse()
+                }
+            }
+            _ => s.own.q_pc,
+        }
+    }
+
+    /// Whether root segment `i` takes its world orientation from its filter (when it has an
+    /// output) rather than from its own gyro integration.
+    fn root_uses_filter(&self, i: usize) -> bool {
+        match self.cfg.root_source {
             RootSource::Filter => true,
             RootSource::Gyro => false,
-            RootSource::Auto => self.cfg.roots_from_filter() && s.ever_missing_axes == 0,
-        };
-        match s.ori {
-            Some(o) if filter_ok => from_array(&o.quat) * self.chain.segments()[i].mount.inverse(),
-            _ => s.own.q_pc,
+            RootSource::Auto => {
+                self.cfg.roots_from_filter() && self.sensors[i].ever_missing_axes == 0
+            }
         }
     }
 
@@ -1393,6 +1452,7 @@ impl Tracker {
         let st = &mut self.sensors[sensor];
         st.own = SpatialJoint::new(q * mount.inverse());
         st.own.restart(&st.w_seg, &Vector3::zeros());
+        st.own_stale = false;
         st.started = true;
         st.yaw_assumed = false;
         for j in 0..self.chain.joint_count() {
@@ -1578,6 +1638,16 @@ impl Tracker {
     /// Sensor `i`'s orientation, sensor → world, `[w, x, y, z]`.
     pub fn sensor_quat(&self, i: usize) -> Option<[f32; 4]> {
         let seg = self.chain.segment(i)?;
+        if self.mount_identity & (1 << i) != 0 {
+            if let (true, Some(o)) = (self.chain.is_root(i), self.sensors[i].ori) {
+                if self.root_uses_filter(i) {
+                    // A root on its filter with the identity mount: the filter's orientation,
+                    // as `segment_abs · mount` gives it, without the identity products.
+                    return Some(to_array(&from_array(&o.quat)));
+                }
+            }
+            return Some(to_array(&self.segment_abs(i)));
+        }
         Some(to_array(&(self.segment_abs(i) * seg.mount)))
     }
 

@@ -381,6 +381,49 @@ fn independent_sensors_report_their_filter_orientation() {
 }
 
 #[test]
+fn lone_root_losing_a_gyro_axis_continues_from_its_filter() {
+    // A lone root on its filter does not integrate its own gyro copy; when an axis goes
+    // missing the orientation source switches to that integration, which must start from the
+    // filter's orientation (no jump) and then follow the gyro.
+    let chain = ChainSpec::independent(&["imu"]).unwrap();
+    let mut tr = Tracker::new(&chain, &TrackerConfig::default()).unwrap();
+    let w_x = 0.3f32; // rad/s about sensor x, for 2 s, then the z axis drops out
+    let mut q_true = UnitQuaternion::<f64>::identity();
+    let mut before = None;
+    for k in 0..4000u64 {
+        let t_us = 1_000 + k * 1_000;
+        if k > 0 {
+            q_true *=
+                UnitQuaternion::from_scaled_axis(Vector3::new(f64::from(w_x) * 1e-3, 0.0, 0.0));
+        }
+        let f = q_true.inverse_transform_vector(&Vector3::new(0.0, 0.0, G));
+        let mut s = ImuSample::empty(t_us);
+        s.gyr_rad_s = [w_x, 0.0, if k < 2000 { 0.0 } else { f32::NAN }];
+        s.acc_m_s2 = [f.x as f32, f.y as f32, f.z as f32];
+        tr.update(0, &s).unwrap();
+        let e = tr.sensor_quat(0).unwrap();
+        let e = to_f64(&UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            e[0], e[1], e[2], e[3],
+        )));
+        if k == 1999 {
+            before = Some(e);
+        }
+        if k == 2000 {
+            let step = before.unwrap().angle_to(&e);
+            assert!(step < 2e-3, "jump at the switch: {step} rad");
+        }
+        if k == 3999 {
+            let err = q_true.angle_to(&e);
+            assert!(
+                err < 0.01,
+                "gyro integration after the switch: {err} rad off"
+            );
+        }
+    }
+    assert_eq!(tr.filter_output(0).map(|o| o.quat.len()), Some(4));
+}
+
+#[test]
 fn thesis_single_axis_correction_restores_a_coupled_gyro() {
     use imu_core::calib::single_axis::PeakIntegrator;
     // The child's gyro has a symmetric x/y cross-coupling of 2° and a 0.98 scale — the

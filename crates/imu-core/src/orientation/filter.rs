@@ -153,6 +153,25 @@ fn rot_matrix(q: &Quat) -> [f32; 9] {
     ]
 }
 
+/// Third row of the rotation matrix of a unit quaternion: `z_row(q) · v` is the z component of
+/// `q` applied to `v`.
+#[inline]
+fn z_row(q: &Quat) -> [f32; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    [
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+/// The largest standard deviation (rad/s) on the diagonal of a bias covariance kept in units
+/// of `BIAS_UNIT_RAD_S²`.
+#[inline]
+fn bias_sigma(p: &[f32; 9]) -> f32 {
+    quat::sqrt(p[0].max(p[4]).max(p[8])) * BIAS_UNIT_RAD_S
+}
+
 /// `a · b` for row-major 3×3 matrices.
 #[inline]
 fn mat_mul(a: &[f32; 9], b: &[f32; 9]) -> [f32; 9] {
@@ -225,6 +244,12 @@ struct OriState {
     bias_rad_s: [f32; 3],
     /// Bias covariance in (0.01 °/s)², row-major.
     bias_p: [f32; 9],
+    /// Standard deviation (rad/s) of the bias estimate, the largest over the axes of `bias_p`
+    /// (kept with it: every output reports it).
+    bias_sigma_rad_s: f32,
+    /// Third row of `q_acc`'s rotation matrix: the world-z component of a frame-I vector is its
+    /// dot product with this (kept with `q_acc`).
+    q_acc_z_row: [f32; 3],
     rest_gyr_lp: Lp2<3>,
     rest_acc_lp: Lp2<3>,
     rest_gyr_lp_last: [f32; 3],
@@ -276,6 +301,8 @@ impl OriState {
             gyr_ms_lp: Lp2::new(),
             bias_rad_s: [0.0; 3],
             bias_p: [p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0],
+            bias_sigma_rad_s: bias_sigma(&[p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0]),
+            q_acc_z_row: [0.0, 0.0, 1.0],
             rest_gyr_lp: Lp2::new(),
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
@@ -386,6 +413,7 @@ impl OriFilter {
             self.state.bias_rad_s = bias_rad_s;
             let p = sq(sigma_rad_s / BIAS_UNIT_RAD_S);
             self.state.bias_p = [p, 0.0, 0.0, 0.0, p, 0.0, 0.0, 0.0, p];
+            self.state.bias_sigma_rad_s = bias_sigma(&self.state.bias_p);
         }
     }
 
@@ -506,10 +534,12 @@ impl OriFilter {
         if acc_ok {
             let s = &mut self.state;
             let acc_i = quat::rotate(&s.q_gyr, &acc);
-            // External acceleration = specific force in the world frame minus gravity.
-            let mut acc_w = quat::rotate(&s.q_acc, &acc_i);
-            acc_w[2] -= STANDARD_GRAVITY_M_S2;
-            s.acc_disturbed = quat::norm2(&acc_w) > sq(p.acc_dist_th_m_s2);
+            // External acceleration = specific force in the world frame minus gravity:
+            // |a_w − g·e_z|² = |a|² − 2g·a_w,z + g² (a rotation keeps |a|), with a_w,z the
+            // dot product of a_i with q_acc's z row.
+            const G: f32 = STANDARD_GRAVITY_M_S2;
+            let acc_w_z = quat::dot(&s.q_acc_z_row, &acc_i);
+            s.acc_disturbed = acc_n2 - 2.0 * G * acc_w_z + G * G > sq(p.acc_dist_th_m_s2);
             let first = s.acc_lp.initialising() && dt_s == 0.0 && s.blk_n == 0;
             if dt_s > 0.0 || first {
                 for (sum, a) in s.blk_acc_i_sum.iter_mut().zip(acc_i) {
@@ -590,14 +620,11 @@ impl OriFilter {
         } else {
             q6
         };
-        let pmax = self.state.bias_p[0]
-            .max(self.state.bias_p[4])
-            .max(self.state.bias_p[8]);
         OriOutput {
             quat,
             quat_6d: q6,
             bias_rad_s: self.state.bias_rad_s,
-            bias_sigma_rad_s: quat::sqrt(pmax) * BIAS_UNIT_RAD_S,
+            bias_sigma_rad_s: self.state.bias_sigma_rad_s,
             flags,
             at_rest: self.state.at_rest,
             acc_disturbed: self.state.acc_disturbed,
@@ -683,6 +710,7 @@ impl OriFilter {
             [0.0, 1.0, 0.0, 0.0]
         };
         s.q_acc = quat::normalize(&quat::mul(&corr, &s.q_acc));
+        s.q_acc_z_row = z_row(&s.q_acc);
 
         if !(p.motion_bias_est || p.rest_bias_est) {
             return false;
@@ -708,6 +736,7 @@ impl OriFilter {
                 s.bias_p[i] += v;
             }
         }
+        s.bias_sigma_rad_s = bias_sigma(&s.bias_p);
         let (e, h, wdiag) = if s.at_rest && p.rest_bias_est {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;
@@ -779,6 +808,7 @@ impl OriFilter {
             nb[2].clamp(-clip, clip),
         ];
         s.bias_p = np;
+        s.bias_sigma_rad_s = bias_sigma(&np);
         true
     }
 
