@@ -44,6 +44,10 @@ pub struct EstimatesWriter<W: Write> {
     joints: Vec<JointColumns>,
     n_sensors: usize,
     buf: Vec<u8>,
+    /// Per sensor, where this row's `quat` columns (separators included) start and end in
+    /// `buf`: a 6D quaternion bitwise equal to the sensor's quaternion (no magnetometer) has the
+    /// same text, copied instead of formatted again.
+    quat_spans: Vec<(usize, usize)>,
 }
 
 impl<W: Write> EstimatesWriter<W> {
@@ -80,6 +84,7 @@ impl<W: Write> EstimatesWriter<W> {
             joints: joints.iter().map(|(_, k)| *k).collect(),
             n_sensors: sensors.len(),
             buf: Vec::new(),
+            quat_spans: vec![(0, 0); sensors.len()],
         })
     }
 
@@ -106,12 +111,15 @@ impl<W: Write> EstimatesWriter<W> {
             pos: 0,
         };
         c.fixed::<6>(row.t_s);
-        for i in 0..self.n_sensors {
+        // The per-value paths below take and return the position (kept in a register), the
+        // general formatter behind them is out of line.
+        let buf = &mut *c.buf;
+        let mut pos = c.pos;
+        for (i, span) in self.quat_spans.iter_mut().enumerate() {
             let q = row.quats.get(i).copied().unwrap_or([f32::NAN; 4]);
-            for v in q {
-                c.byte(b',');
-                c.fixed::<7>(f64::from(v));
-            }
+            let start = pos;
+            pos = comma_quat7(buf, pos, q);
+            *span = (start, pos);
         }
         for (j, kind) in self.joints.iter().enumerate() {
             let v = row.joints.get(j).copied().unwrap_or([f32::NAN; 3]);
@@ -120,21 +128,25 @@ impl<W: Write> EstimatesWriter<W> {
                 JointColumns::Spherical => 3,
             };
             for a in &v[..n] {
-                c.byte(b',');
-                c.fixed::<7>(f64::from(*a));
+                pos = comma_fixed7(buf, pos, *a);
             }
         }
-        for i in 0..self.n_sensors {
+        for (i, &(start, end)) in self.quat_spans.iter().enumerate() {
             let q6 = row.quats_6d.get(i).copied().unwrap_or([f32::NAN; 4]);
-            for v in q6 {
-                c.byte(b',');
-                c.fixed::<7>(f64::from(v));
+            let q = row.quats.get(i).copied().unwrap_or([f32::NAN; 4]);
+            // Same bits, same text: copy the quaternion's columns.
+            if q6.map(f32::to_bits) == q.map(f32::to_bits) {
+                if let Some(p) = repeat(buf, pos, start, end) {
+                    pos = p;
+                    continue;
+                }
             }
+            pos = comma_quat7(buf, pos, q6);
         }
         for i in 0..self.n_sensors {
-            c.byte(b',');
-            c.uint(u64::from(row.flags.get(i).copied().unwrap_or(0)));
+            pos = comma_uint(buf, pos, row.flags.get(i).copied().unwrap_or(0));
         }
+        let mut c = Cursor { buf, pos };
         c.byte(b'\n');
         let len = c.pos;
         self.out.write_all(&self.buf[..len])
@@ -151,6 +163,187 @@ impl<W: Write> EstimatesWriter<W> {
 /// the point and up to 9 decimals fit; larger magnitudes are written in exponent form, which is
 /// shorter.
 const MAX_VALUE_BYTES: usize = 40;
+
+/// Longest span [`repeat`] copies: four fast-path values (`,-d.ddddddd`, 11 bytes each).
+const REPEAT_MAX: usize = 48;
+
+/// `"0.0"`, `"0.1"` … `"9.9"`: the first two of eight digits around the point, as the low three
+/// bytes of a little-endian `u32` (the fourth is 0).
+const POINT_PAIRS: [u32; 100] = {
+    let mut t = [0u32; 100];
+    let mut i = 0;
+    while i < 100 {
+        t[i] = (b'0' as u32 + i as u32 / 10)
+            | (b'.' as u32) << 8
+            | (b'0' as u32 + i as u32 % 10) << 16;
+        i += 1;
+    }
+    t
+};
+
+/// `"000"` … `"999"` as the low three bytes of a little-endian `u32` (the fourth is 0): 4 KiB,
+/// so the lookups stay in the L1 cache.
+const TRIPLES: [u32; 1000] = {
+    let mut t = [0u32; 1000];
+    let mut i = 0;
+    while i < 1000 {
+        let (h, d, o) = (i as u32 / 100, i as u32 / 10 % 10, i as u32 % 10);
+        t[i] = (b'0' as u32 + h) | (b'0' as u32 + d) << 8 | (b'0' as u32 + o) << 16;
+        i += 1;
+    }
+    t
+};
+
+/// Writes `n` (< 10⁸) as `d.ddddddd` (its eight decimal digits, leading zeros kept, a point after
+/// the first) at `dst[at..at + 9]`, three table lookups and three 4-byte stores; `dst[at + 9]`
+/// is overwritten with 0.
+#[inline(always)]
+fn point_digits(dst: &mut [u8; 12], at: usize, n: u32) {
+    let pair = (n / 1_000_000) as usize;
+    let rest = n % 1_000_000;
+    let (mid, low) = ((rest / 1000) as usize, (rest % 1000) as usize);
+    // In order: each store's fourth byte is overwritten by the next one.
+    if let (Some(d), Some(&p)) = (dst.get_mut(at..at + 4), POINT_PAIRS.get(pair)) {
+        d.copy_from_slice(&p.to_le_bytes());
+    }
+    if let (Some(d), Some(&m)) = (dst.get_mut(at + 3..at + 7), TRIPLES.get(mid)) {
+        d.copy_from_slice(&m.to_le_bytes());
+    }
+    if let (Some(d), Some(&l)) = (dst.get_mut(at + 6..at + 10), TRIPLES.get(low)) {
+        d.copy_from_slice(&l.to_le_bytes());
+    }
+}
+
+/// `,` then `v` with 7 digits after the point at `buf[pos..]`, exactly as `Cursor::byte(b',')`
+/// and `Cursor::fixed::<7>` write them; returns the position after them. Values below 10 in
+/// magnitude (quaternions, angles) take a short path: `|v|·10⁷` rounded is below 10⁸, so its
+/// eight digits (the integer digit and the seven decimals) are written by [`point_digits`].
+#[inline(always)]
+fn comma_fixed7(buf: &mut [u8], pos: usize, v: f32) -> usize {
+    let n = scaled7(v);
+    if fast7(n) {
+        if let Some(dst) = buf.get_mut(pos..).and_then(|b| b.first_chunk_mut::<12>()) {
+            return pos + put_fast7(dst, v, n);
+        }
+    }
+    comma_fixed7_general(buf, pos, v)
+}
+
+/// The four values of `q` as [`comma_fixed7`] writes them, with one range and one bounds check
+/// for the four when all take the fast path (the case of every quaternion).
+#[inline(always)]
+fn comma_quat7(buf: &mut [u8], pos: usize, q: [f32; 4]) -> usize {
+    let n = q.map(scaled7);
+    if n.iter().all(|&n| fast7(n)) {
+        if let Some(dst) = buf
+            .get_mut(pos..)
+            .and_then(|b| b.first_chunk_mut::<{ 4 * 11 + 1 }>())
+        {
+            // Each value takes 10 or 11 bytes, so the `k`-th starts before `11 k`.
+            let mut at = 0;
+            for (v, n) in q.into_iter().zip(n) {
+                let Some(d) = dst.get_mut(at..).and_then(|d| d.first_chunk_mut::<12>()) else {
+                    break;
+                };
+                at += put_fast7(d, v, n);
+            }
+            return pos + at;
+        }
+    }
+    let mut pos = pos;
+    for v in q {
+        pos = comma_fixed7(buf, pos, v);
+    }
+    pos
+}
+
+/// `|v|·10⁷` rounded half up, as `fixed::<7>` rounds. The cast saturates (NaN gives 0, huge
+/// values `u32::MAX`).
+#[inline(always)]
+fn scaled7(v: f32) -> u32 {
+    (f64::from(v).abs() * 1e7 + 0.5) as u32
+}
+
+/// Whether `n = scaled7(v)` is in the fast path's range `1 ≤ n < 10⁸`: no NaN, no infinity, and
+/// no value rounding to zero (`-0.0000000` is written `0.0000000`, by the general path).
+#[inline(always)]
+fn fast7(n: u32) -> bool {
+    n.wrapping_sub(1) < 99_999_999
+}
+
+/// `,` and `v` (with `n = scaled7(v)`, [`fast7`]) at `dst`; returns the bytes written (10 or 11;
+/// `dst[11]` may be overwritten).
+#[inline(always)]
+fn put_fast7(dst: &mut [u8; 12], v: f32, n: u32) -> usize {
+    let neg = (v.to_bits() >> 31) as usize;
+    dst[0] = b',';
+    // Overwritten by the first digit when `v` is positive.
+    dst[1] = b'-';
+    point_digits(dst, 1 + neg, n);
+    10 + neg
+}
+
+#[inline(never)]
+fn comma_fixed7_general(buf: &mut [u8], pos: usize, v: f32) -> usize {
+    let mut c = Cursor { buf, pos };
+    c.byte(b',');
+    c.fixed::<7>(f64::from(v));
+    c.pos
+}
+
+/// `,` then `v` in decimal at `buf[pos..]`, as `Cursor::byte(b',')` and `Cursor::uint` write
+/// them; returns the position after them. Below 1000 (flag words in practice), one lookup in
+/// [`COMMA_UINT3`] and one 4-byte store.
+#[inline(always)]
+fn comma_uint(buf: &mut [u8], pos: usize, v: u16) -> usize {
+    if let (Some(&text), Some(dst)) = (
+        COMMA_UINT3.get(usize::from(v)),
+        buf.get_mut(pos..).and_then(|b| b.first_chunk_mut::<4>()),
+    ) {
+        *dst = text.to_le_bytes();
+        return pos + 2 + usize::from(v >= 10) + usize::from(v >= 100);
+    }
+    comma_uint_general(buf, pos, v)
+}
+
+/// `",0"` … `",999"`, left-aligned in a little-endian `u32` (zero bytes after the text).
+const COMMA_UINT3: [u32; 1000] = {
+    let mut t = [0u32; 1000];
+    let mut i = 0;
+    while i < 1000 {
+        let (h, d, o) = (i as u32 / 100, i as u32 / 10 % 10, i as u32 % 10);
+        t[i] = if i < 10 {
+            b',' as u32 | (b'0' as u32 + o) << 8
+        } else if i < 100 {
+            b',' as u32 | (b'0' as u32 + d) << 8 | (b'0' as u32 + o) << 16
+        } else {
+            b',' as u32 | (b'0' as u32 + h) << 8 | (b'0' as u32 + d) << 16 | (b'0' as u32 + o) << 24
+        };
+        i += 1;
+    }
+    t
+};
+
+#[inline(never)]
+fn comma_uint_general(buf: &mut [u8], pos: usize, v: u16) -> usize {
+    let mut c = Cursor { buf, pos };
+    c.byte(b',');
+    c.uint(u64::from(v));
+    c.pos
+}
+
+/// Appends at `buf[pos..]` a copy of the bytes this row already holds at `start..end`; returns
+/// the position after them, `None` (nothing written) when the span is longer than
+/// [`REPEAT_MAX`] or a window does not fit.
+#[inline(always)]
+fn repeat(buf: &mut [u8], pos: usize, start: usize, end: usize) -> Option<usize> {
+    let len = end.checked_sub(start).filter(|&l| l <= REPEAT_MAX)?;
+    // A fixed-size window is copied (a few vector moves, no `memmove` call); only `len` bytes
+    // of it count.
+    let window: [u8; REPEAT_MAX] = *buf.get(start..)?.first_chunk::<REPEAT_MAX>()?;
+    *buf.get_mut(pos..)?.first_chunk_mut::<REPEAT_MAX>()? = window;
+    Some(pos + len)
+}
 
 /// `"00" "01" … "99"`: two decimal digits per lookup.
 const DIGIT_PAIRS: &[u8; 200] = b"\
@@ -371,6 +564,216 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `xorshift64`, for deterministic spreads of test values.
+    fn xorshift(mut x: u64) -> impl FnMut() -> u64 {
+        move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        }
+    }
+
+    #[test]
+    fn point_digits_gives_the_eight_digits() {
+        let check = |n: u32| {
+            let mut dst = [0xAAu8; 12];
+            point_digits(&mut dst, 2, n);
+            let digits = format!("{n:08}");
+            let want = format!("{}.{}", &digits[..1], &digits[1..]);
+            assert_eq!(&dst[2..11], want.as_bytes(), "{n}");
+            assert_eq!(dst[11], 0, "{n}");
+            assert_eq!(dst[..2], [0xAA; 2], "{n}");
+        };
+        // Every value of each table index, the others at their extremes, then a random spread.
+        for k in 0..1000 {
+            for other in [0, 1, 999] {
+                check(other * 1000 + k);
+                check(k * 1000 + other);
+                check((k % 100) * 1_000_000 + other * 1000 + other);
+            }
+        }
+        let mut next = xorshift(0x2545_F491_4F6C_DD1D);
+        for _ in 0..200_000 {
+            check((next() % 100_000_000) as u32);
+        }
+        check(99_999_999);
+        check(10_000_000);
+    }
+
+    /// `,` and `fixed::<7>`, the general path, for comparison with `comma_fixed7`.
+    fn reference7(v: f32) -> Vec<u8> {
+        let mut b = vec![b','];
+        push_fixed(&mut b, f64::from(v), 7);
+        b
+    }
+
+    fn formatted7(v: f32) -> Vec<u8> {
+        let mut buf = [0u8; 64];
+        let len = comma_fixed7(&mut buf, 0, v);
+        buf[..len].to_vec()
+    }
+
+    fn formatted_quat7(q: [f32; 4]) -> Vec<u8> {
+        let mut buf = [0u8; 256];
+        let len = comma_quat7(&mut buf, 0, q);
+        buf[..len].to_vec()
+    }
+
+    #[test]
+    fn comma_fixed7_matches_the_general_formatter() {
+        let check = |v: f32| {
+            assert_eq!(formatted7(v), reference7(v), "{v:e} ({:#x})", v.to_bits());
+        };
+        for v in [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            5e-8,
+            -5e-8,
+            4.9e-8,
+            -4.9e-8,
+            9.99999995,
+            -9.99999995,
+            9.9999999,
+            10.0,
+            -10.0,
+            1e9,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ] {
+            check(v);
+        }
+        // Random bit patterns (every exponent), and random values in the fast path's range.
+        let mut next = xorshift(0x9E37_79B9_7F4A_7C15);
+        for _ in 0..300_000 {
+            let r = next();
+            check(f32::from_bits(r as u32));
+            check(((r >> 32) as u32 as f32 / u32::MAX as f32 - 0.5) * 2.0);
+            check(((r >> 32) as u32 as f32 / u32::MAX as f32 - 0.5) * 20.0);
+        }
+        // Quaternions: the four values at once, fast or not.
+        for _ in 0..100_000 {
+            let mut q = [0f32; 4];
+            for v in &mut q {
+                let r = next();
+                *v = match r % 8 {
+                    0 => f32::from_bits((r >> 32) as u32),
+                    1 => 0.0,
+                    _ => ((r >> 32) as u32 as f32 / u32::MAX as f32 - 0.5) * 2.0,
+                };
+            }
+            let want: Vec<u8> = q.iter().flat_map(|&v| reference7(v)).collect();
+            assert_eq!(formatted_quat7(q), want, "{q:?}");
+        }
+        // Around rounding ties of the 7th decimal (k·10⁻⁷ + 0.5·10⁻⁷), a few ulps either side.
+        for _ in 0..20_000 {
+            let k = (next() % 100_000_000) as f64;
+            let tie = ((k + 0.5) * 1e-7) as f32;
+            let b = tie.to_bits();
+            for d in 0..5 {
+                check(f32::from_bits(b + d - 2));
+                check(-f32::from_bits(b + d - 2));
+            }
+        }
+    }
+
+    /// Every `f32` below 10 in magnitude (about 2·10⁹ values; minutes in release:
+    /// `cargo test -p imu-io --release -- --ignored comma_fixed7_every`).
+    #[test]
+    #[ignore]
+    fn comma_fixed7_every_fast_path_value() {
+        let limit = 10.0f32.to_bits();
+        for bits in 0..=limit {
+            for v in [f32::from_bits(bits), -f32::from_bits(bits)] {
+                assert_eq!(formatted7(v), reference7(v), "{v:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn rows_equal_per_value_formatting() {
+        // Random rows with 6D quaternions equal, one bit off, NaN or unrelated, and values on
+        // both sides of the fast path's range: every row must be what formatting each value
+        // with `push_fixed` gives.
+        let sensors: Vec<String> = (0..5).map(|i| format!("s{i}")).collect();
+        let joints = vec![
+            ("h".to_string(), JointColumns::Hinge),
+            ("b".to_string(), JointColumns::Spherical),
+        ];
+        let mut next = xorshift(0xD1B5_4A32_D192_ED03);
+        let mut value = move || {
+            let r = next();
+            match r % 16 {
+                0 => f32::NAN,
+                1 => f32::from_bits((r >> 32) as u32),
+                2 => ((r >> 32) as u32 as f32 - 2e9) * 1e-3,
+                3 => -0.0,
+                _ => ((r >> 32) as u32 as f32 / u32::MAX as f32 - 0.5) * 2.0,
+            }
+        };
+        let mut w = EstimatesWriter::new(Vec::new(), &sensors, &joints).unwrap();
+        let mut expected = String::from_utf8(w.out.clone()).unwrap();
+        for row in 0..2_000 {
+            let quats: Vec<[f32; 4]> = (0..5)
+                .map(|_| [value(), value(), value(), value()])
+                .collect();
+            let quats_6d: Vec<[f32; 4]> = quats
+                .iter()
+                .enumerate()
+                .map(|(i, q)| match (row + i) % 4 {
+                    0 | 1 => *q,
+                    2 => [q[0], f32::from_bits(q[1].to_bits() ^ 1), q[2], q[3]],
+                    _ => [value(), value(), value(), value()],
+                })
+                .collect();
+            let joint_vals = [[value(), value(), value()], [value(), value(), value()]];
+            let flags: Vec<u16> = (0..5)
+                .map(|i| [0, 7, 16, 1234, u16::MAX][(row + i) % 5])
+                .collect();
+            // Short slices are padded with NaN (and flags with 0).
+            let n = if row % 7 == 0 { 3 } else { 5 };
+            let t_s = row as f64 * 1e-3;
+            w.write_row(&EstimateRow {
+                t_s,
+                quats: &quats[..n],
+                joints: &joint_vals,
+                quats_6d: &quats_6d[..n],
+                flags: &flags[..n],
+            })
+            .unwrap();
+            let mut b = Vec::new();
+            push_fixed(&mut b, t_s, 6);
+            let pad = |v: &[[f32; 4]], i: usize| v.get(i).copied().unwrap_or([f32::NAN; 4]);
+            let mut vals: Vec<f32> = Vec::new();
+            (0..5).for_each(|i| vals.extend(pad(&quats[..n], i)));
+            vals.push(joint_vals[0][0]);
+            vals.extend(joint_vals[1]);
+            (0..5).for_each(|i| vals.extend(pad(&quats_6d[..n], i)));
+            for v in vals {
+                b.push(b',');
+                push_fixed(&mut b, f64::from(v), 7);
+            }
+            for i in 0..5 {
+                b.extend_from_slice(
+                    format!(",{}", flags[..n].get(i).copied().unwrap_or(0)).as_bytes(),
+                );
+            }
+            b.push(b'\n');
+            expected.push_str(std::str::from_utf8(&b).unwrap());
+        }
+        assert_eq!(String::from_utf8(w.finish().unwrap()).unwrap(), expected);
     }
 
     #[test]
