@@ -467,6 +467,79 @@ pub(crate) fn decode_body(body: &[u8], offset: u64, frame: &mut Frame) -> Result
     Ok(())
 }
 
+/// Index of the first `0x00` in `bytes`: eight bytes per step (a word has a zero byte where
+/// `(w - 0x01…01) & !w & 0x80…80` is non-zero, and its lowest set bit is the first zero byte).
+#[inline]
+fn find_zero(bytes: &[u8]) -> Option<usize> {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    const HIGHS: u64 = 0x8080_8080_8080_8080;
+    let mut words = bytes.chunks_exact(8);
+    let mut base = 0;
+    for w in &mut words {
+        let mut le = [0u8; 8];
+        le.copy_from_slice(w);
+        let w = u64::from_le_bytes(le);
+        let zeros = w.wrapping_sub(ONES) & !w & HIGHS;
+        if zeros != 0 {
+            return Some(base + (zeros.trailing_zeros() / 8) as usize);
+        }
+        base += 8;
+    }
+    words
+        .remainder()
+        .iter()
+        .position(|&b| b == 0)
+        .map(|i| base + i)
+}
+
+/// Copy window of [`cobs_decode`]: a block's bytes go in fixed 16-byte moves.
+const COBS_WINDOW: usize = 16;
+
+/// COBS-decodes one encoded frame `enc` (without its delimiter, so without any `0x00`) into
+/// `out`, which must hold `enc.len()` bytes; returns the decoded length, or `None` for a
+/// malformed frame (a block running past the end), exactly where `cobs::decode_in_place`
+/// fails and with the same output where it succeeds (tested against it).
+///
+/// The crate copies byte by byte; here a block goes in 16-byte windows where both slices have
+/// room (bytes past the block's end are overwritten by the next block or lie past the
+/// decoded length), with an exact copy near the ends.
+fn cobs_decode(enc: &[u8], out: &mut [u8]) -> Option<usize> {
+    let len = enc.len();
+    let (mut si, mut di) = (0usize, 0usize);
+    while si < len {
+        let code = usize::from(enc[si]);
+        let end = si + code;
+        if code == 0 || end > len {
+            return None;
+        }
+        let k = code - 1;
+        let mut off = 0;
+        while off < k {
+            let (from, to) = (si + 1 + off, di + off);
+            match (
+                enc.get(from..from + COBS_WINDOW),
+                out.get_mut(to..to + COBS_WINDOW),
+            ) {
+                (Some(src), Some(dst)) => dst.copy_from_slice(src),
+                _ => {
+                    out.get_mut(to..di + k)?
+                        .copy_from_slice(enc.get(from..end)?);
+                    break;
+                }
+            }
+            off += COBS_WINDOW;
+        }
+        di += k;
+        si = end;
+        // A block shorter than 254 data bytes stood for a zero, except at the very end.
+        if code != 0xFF && si < len {
+            *out.get_mut(di)? = 0;
+            di += 1;
+        }
+    }
+    Some(di)
+}
+
 /// Counts of decoder events since construction (fixed memory; counters saturate).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DecoderStats {
@@ -650,7 +723,7 @@ impl<const N: usize> FrameDecoder<N> {
     pub fn feed<'a>(&mut self, input: &'a [u8]) -> Feed<'a, '_> {
         let mut input = input;
         loop {
-            let delim = input.iter().position(|&b| b == 0);
+            let delim = find_zero(input);
             let chunk_len = delim.unwrap_or(input.len());
             let (chunk, after) = input.split_at(chunk_len);
             if self.discarding {
@@ -688,19 +761,20 @@ impl<const N: usize> FrameDecoder<N> {
                     rest: input.get(used..).unwrap_or(&[]),
                 };
             }
-            if let Some(dst) = self.buf.get_mut(self.len..self.len + chunk_len) {
-                dst.copy_from_slice(chunk);
-            }
-            self.len += chunk_len;
+            let buffered = self.len;
             self.stats.bytes += chunk_len as u64;
             if delim.is_none() {
+                if let Some(dst) = self.buf.get_mut(buffered..buffered + chunk_len) {
+                    dst.copy_from_slice(chunk);
+                }
+                self.len += chunk_len;
                 return Feed::NeedMore;
             }
             // Consume the delimiter.
             self.stats.bytes += 1;
             let rest = after.get(1..).unwrap_or(&[]);
             let offset = self.frame_start;
-            let encoded_len = self.len;
+            let encoded_len = buffered + chunk_len;
             self.len = 0;
             self.frame_start = self.stats.bytes;
             if encoded_len == 0 {
@@ -708,24 +782,31 @@ impl<const N: usize> FrameDecoder<N> {
                 input = rest;
                 continue;
             }
-            let result = match self.buf.get_mut(..encoded_len) {
-                Some(enc) => match cobs::decode_in_place(enc) {
-                    Ok(body_len) => match enc.get(..body_len) {
-                        Some(body) => decode_body(body, offset, &mut self.frame),
-                        None => Err(Error::Framing {
-                            offset,
-                            encoded_len,
-                        }),
-                    },
-                    Err(_) => Err(Error::Framing {
-                        offset,
-                        encoded_len,
-                    }),
-                },
-                None => Err(Error::Oversize {
-                    offset,
-                    capacity: N,
-                }),
+            let framing = Error::Framing {
+                offset,
+                encoded_len,
+            };
+            let result = if buffered == 0 {
+                // The whole frame is in `input`: decoded from there into the buffer.
+                match cobs_decode(chunk, &mut self.buf).and_then(|n| self.buf.get(..n)) {
+                    Some(body) => decode_body(body, offset, &mut self.frame),
+                    None => Err(framing),
+                }
+            } else {
+                // The frame's start is buffered: complete it there, decode into a scratch body.
+                if let Some(dst) = self.buf.get_mut(buffered..encoded_len) {
+                    dst.copy_from_slice(chunk);
+                }
+                let mut body = [0u8; N];
+                match self
+                    .buf
+                    .get(..encoded_len)
+                    .and_then(|enc| cobs_decode(enc, &mut body))
+                    .and_then(|n| body.get(..n))
+                {
+                    Some(body) => decode_body(body, offset, &mut self.frame),
+                    None => Err(framing),
+                }
             };
             return match result {
                 Ok(()) => {
@@ -773,6 +854,136 @@ impl<const N: usize> FrameDecoder<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The crate's in-place decoder, the reference for [`cobs_decode`].
+    fn crate_decode(enc: &[u8]) -> Option<std::vec::Vec<u8>> {
+        let mut buf = enc.to_vec();
+        let n = cobs::decode_in_place(&mut buf).ok()?;
+        buf.truncate(n);
+        Some(buf)
+    }
+
+    fn our_decode(enc: &[u8]) -> Option<std::vec::Vec<u8>> {
+        // Exactly `enc.len()` bytes of room, as little as the contract allows, so the exact
+        // copy near the end is exercised.
+        let mut out = std::vec![0xA5u8; enc.len()];
+        let n = cobs_decode(enc, &mut out)?;
+        out.truncate(n);
+        Some(out)
+    }
+
+    fn encoded(body: &[u8]) -> std::vec::Vec<u8> {
+        let mut enc = std::vec![0u8; cobs::max_encoding_length(body.len())];
+        let n = cobs::encode(body, &mut enc);
+        enc.truncate(n);
+        enc
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 4_000, ..ProptestConfig::default() })]
+
+        #[test]
+        fn cobs_decode_round_trips_the_crate_encoder(
+            body in proptest::collection::vec(
+                prop_oneof![3 => Just(0u8), 10 => any::<u8>()],
+                0..1200,
+            ),
+        ) {
+            let enc = encoded(&body);
+            prop_assert!(!enc.contains(&0));
+            if !enc.is_empty() {
+                prop_assert_eq!(our_decode(&enc), Some(body.clone()));
+                prop_assert_eq!(crate_decode(&enc), Some(body));
+            }
+        }
+
+        #[test]
+        fn cobs_decode_agrees_with_the_crate_on_any_zero_free_input(
+            enc in proptest::collection::vec(
+                prop_oneof![
+                    6 => 1u8..=255,
+                    3 => 1u8..=20,
+                    1 => Just(0xFFu8),
+                    1 => 200u8..=255,
+                ],
+                1..700,
+            ),
+        ) {
+            prop_assert_eq!(our_decode(&enc), crate_decode(&enc));
+        }
+
+        #[test]
+        fn cobs_decode_agrees_with_the_crate_on_corrupted_frames(
+            body in proptest::collection::vec(any::<u8>(), 0..600),
+            hits in proptest::collection::vec((any::<usize>(), 1u8..=255), 1..4),
+            cut in any::<usize>(),
+        ) {
+            let mut enc = encoded(&body);
+            if enc.is_empty() {
+                return Ok(());
+            }
+            for (at, b) in hits {
+                let i = at % enc.len();
+                enc[i] = b;
+            }
+            enc.truncate(1 + cut % enc.len());
+            prop_assert_eq!(our_decode(&enc), crate_decode(&enc));
+        }
+
+        #[test]
+        fn find_zero_is_the_first_zero(
+            bytes in proptest::collection::vec(prop_oneof![1 => Just(0u8), 30 => any::<u8>()], 0..100),
+        ) {
+            prop_assert_eq!(find_zero(&bytes), bytes.iter().position(|&b| b == 0));
+        }
+    }
+
+    #[test]
+    fn find_zero_every_position_and_length() {
+        for len in 0..40 {
+            let ones = std::vec![0x80u8; len];
+            assert_eq!(find_zero(&ones), None);
+            for z in 0..len {
+                let mut b = std::vec![0x01u8; len];
+                b[z] = 0;
+                // A zero later in the same word must not hide the first one.
+                if z + 1 < len {
+                    b[len - 1] = 0;
+                }
+                assert_eq!(find_zero(&b), Some(z), "len {len}, zero at {z}");
+            }
+        }
+    }
+
+    #[test]
+    fn cobs_decode_long_blocks_and_the_end_of_the_buffer() {
+        // Runs of 253, 254, 255 non-zero bytes (0xFF blocks), with and without a zero after.
+        for run in [0usize, 1, 15, 16, 17, 31, 253, 254, 255, 508, 600] {
+            for tail_zero in [false, true] {
+                let mut body: std::vec::Vec<u8> = (0..run).map(|i| (i % 255 + 1) as u8).collect();
+                if tail_zero {
+                    body.push(0);
+                    body.push(7);
+                }
+                let enc = encoded(&body);
+                assert_eq!(
+                    our_decode(&enc),
+                    Some(body.clone()),
+                    "run {run}, zero {tail_zero}"
+                );
+                assert_eq!(
+                    crate_decode(&enc),
+                    Some(body),
+                    "run {run}, zero {tail_zero}"
+                );
+            }
+        }
+        // A block that claims more bytes than there are fails, even by one.
+        assert_eq!(our_decode(&[5, 1, 2, 3]), None);
+        assert_eq!(crate_decode(&[5, 1, 2, 3]), None);
+        assert_eq!(our_decode(&[4, 1, 2, 3]), Some(std::vec![1, 2, 3]));
+    }
 
     #[test]
     fn crc_layout_computes_the_standard_crc32() {
