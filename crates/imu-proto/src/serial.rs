@@ -336,6 +336,95 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// The record at `payload[pos..]` and its length, when it is well formed with a one-byte age
+/// and [`MAX_RECORD_LEN`] bytes of payload remain (every record but the last few of a frame):
+/// all its fields are then read from one fixed window, without a length check per field.
+/// `None` otherwise, and then the general loop of [`decode_body`] decodes it (or reports the
+/// error), so errors are the same whichever path would have run.
+#[inline(always)]
+fn decode_record_fast(
+    payload: &[u8],
+    pos: usize,
+    frame_t_us: u32,
+) -> Option<(ModuleRecord, usize)> {
+    let w = payload.get(pos..)?.first_chunk::<MAX_RECORD_LEN>()?;
+    let [content, module_byte, sample_seq, age] = [w[0], w[1], w[2], w[3]];
+    let gyro_kind = content & GYRO_MASK;
+    if content & CONTENT_RESERVED != 0
+        || module_byte & MODULE_RESERVED != 0
+        || gyro_kind == GYRO_MASK
+        || age & 0x80 != 0
+    {
+        return None;
+    }
+    let module = ModuleId::new(module_byte)?;
+    let i16x3 = |at: usize| -> Option<[i16; 3]> {
+        let b = w.get(at..at + 6)?;
+        Some([
+            i16::from_le_bytes([b[0], b[1]]),
+            i16::from_le_bytes([b[2], b[3]]),
+            i16::from_le_bytes([b[4], b[5]]),
+        ])
+    };
+    // 4 + 6 + 6 + 6 + 3 = 25 bytes at most, inside the window.
+    let mut at = 4;
+    let acc = if content & HAS_ACC != 0 {
+        at += 6;
+        Some(i16x3(at - 6)?)
+    } else {
+        None
+    };
+    let gyro = match gyro_kind {
+        GYRO_ADC2 => {
+            let b = w.get(at..at + 4)?;
+            at += 4;
+            Some(GyroRaw::Adc2([
+                u16::from_le_bytes([b[0], b[1]]),
+                u16::from_le_bytes([b[2], b[3]]),
+            ]))
+        }
+        GYRO_DIGITAL3 => {
+            at += 6;
+            Some(GyroRaw::Digital3(i16x3(at - 6)?))
+        }
+        _ => None,
+    };
+    let mag = if content & HAS_MAG != 0 {
+        at += 6;
+        Some(i16x3(at - 6)?)
+    } else {
+        None
+    };
+    let status = if content & HAS_STATUS != 0 {
+        let b = w.get(at..at + 3)?;
+        at += 3;
+        Some(StatusRaw {
+            status: b[0],
+            temperature_cdeg_c: i16::from_le_bytes([b[1], b[2]]),
+        })
+    } else {
+        None
+    };
+    let mut flags = 0;
+    if content & WIRE_STALE != 0 {
+        flags |= RecordFlags::STALE;
+    }
+    if content & WIRE_OVERRUN != 0 {
+        flags |= RecordFlags::OVERRUN;
+    }
+    let rec = ModuleRecord {
+        module,
+        t_us: frame_t_us.wrapping_sub(u32::from(age)),
+        sample_seq,
+        flags: RecordFlags(flags),
+        acc,
+        gyro,
+        mag,
+        status,
+    };
+    Some((rec, at))
+}
+
 /// Decodes one unencoded frame body (after COBS decoding) into `frame`.
 ///
 /// `offset` is the stream offset reported in errors.
@@ -383,6 +472,12 @@ pub(crate) fn decode_body(body: &[u8], offset: u64, frame: &mut Frame) -> Result
     frame.t_us = u32::from_le_bytes([header[3], header[4], header[5], header[6]]);
     frame.records.clear();
     for index in 0..count {
+        if let Some((rec, rec_len)) = decode_record_fast(payload, r.pos, frame.t_us) {
+            if frame.records.push(rec).is_ok() {
+                r.pos += rec_len;
+                continue;
+            }
+        }
         let [content, module_byte, sample_seq] = r.take::<3>().ok_or(short(&r, 3))?;
         let gyro_kind = content & GYRO_MASK;
         let module = ModuleId::new(module_byte);
@@ -936,6 +1031,94 @@ mod tests {
             bytes in proptest::collection::vec(prop_oneof![1 => Just(0u8), 30 => any::<u8>()], 0..100),
         ) {
             prop_assert_eq!(find_zero(&bytes), bytes.iter().position(|&b| b == 0));
+        }
+    }
+
+    fn any_record() -> impl Strategy<Value = ModuleRecord> {
+        (
+            0u8..32,
+            any::<u32>(),
+            any::<u8>(),
+            0u8..4,
+            proptest::option::of(any::<[i16; 3]>()),
+            prop_oneof![
+                Just(None),
+                any::<[u16; 2]>().prop_map(|a| Some(GyroRaw::Adc2(a))),
+                any::<[i16; 3]>().prop_map(|g| Some(GyroRaw::Digital3(g))),
+            ],
+            proptest::option::of(any::<[i16; 3]>()),
+            proptest::option::of((any::<u8>(), any::<i16>())),
+        )
+            .prop_map(
+                |(m, t_us, seq, flags, acc, gyro, mag, status)| ModuleRecord {
+                    module: ModuleId::new(m).expect("< 32"),
+                    t_us,
+                    sample_seq: seq,
+                    flags: RecordFlags(flags),
+                    acc,
+                    gyro,
+                    mag,
+                    status: status.map(|(status, temperature_cdeg_c)| StatusRaw {
+                        status,
+                        temperature_cdeg_c,
+                    }),
+                },
+            )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 4_000, ..ProptestConfig::default() })]
+
+        #[test]
+        fn fast_record_path_decodes_what_write_record_wrote(
+            rec in any_record(),
+            frame_t_us in any::<u32>(),
+            near in any::<bool>(),
+            junk in any::<[u8; MAX_RECORD_LEN]>(),
+        ) {
+            // Records a few µs old (one-byte age) or of any age.
+            let rec = if near {
+                ModuleRecord { t_us: frame_t_us.wrapping_sub(u32::from(junk[0] & 0x7F)), ..rec }
+            } else {
+                rec
+            };
+            let mut buf = [0u8; 2 * MAX_RECORD_LEN];
+            let mut w = Writer { buf: &mut buf, pos: 0 };
+            prop_assert!(write_record(&mut w, 0, &rec, frame_t_us).unwrap().is_some());
+            let len = w.pos;
+            prop_assert_eq!(len, record_len(&rec, frame_t_us));
+            buf[len..len + MAX_RECORD_LEN].copy_from_slice(&junk);
+            let one_byte_age = frame_t_us.wrapping_sub(rec.t_us) < 0x80;
+            match decode_record_fast(&buf, 0, frame_t_us) {
+                Some((got, got_len)) => {
+                    prop_assert!(one_byte_age);
+                    prop_assert_eq!(got, rec);
+                    prop_assert_eq!(got_len, len);
+                }
+                None => prop_assert!(!one_byte_age),
+            }
+            // Less than a full window left: always the general path.
+            prop_assert!(decode_record_fast(&buf[..MAX_RECORD_LEN - 1], 0, frame_t_us).is_none());
+        }
+
+        #[test]
+        fn fast_record_path_leaves_bad_headers_to_the_general_path(
+            header in any::<[u8; 4]>(),
+            rest in any::<[u8; MAX_RECORD_LEN]>(),
+        ) {
+            let mut buf = [0u8; MAX_RECORD_LEN + 4];
+            buf[..4].copy_from_slice(&header);
+            buf[4..].copy_from_slice(&rest);
+            let [content, module, _, age] = header;
+            let bad = content & CONTENT_RESERVED != 0
+                || module & MODULE_RESERVED != 0
+                || content & GYRO_MASK == GYRO_MASK
+                || age & 0x80 != 0;
+            if bad {
+                prop_assert!(decode_record_fast(&buf, 0, 0).is_none());
+            } else {
+                prop_assert!(decode_record_fast(&buf, 0, 0).is_some());
+            }
         }
     }
 
