@@ -492,6 +492,12 @@ pub struct Session {
     last_t_ns: u64,
     raw_t_ns: u64,
     pending_raw: Vec<Vec<u8>>,
+    /// Scratch of [`Session::feed`] for serial bytes, kept to reuse its allocations: the
+    /// records of the frames decoded from one event, each frame's end in it, and the
+    /// per-sensor inputs made from them.
+    serial_records: Vec<ModuleRecord>,
+    serial_frame_ends: Vec<usize>,
+    serial_inputs: Vec<(usize, Input)>,
     first_t_ns: Option<u64>,
     errors: ErrorTable,
     gt_quat_sensor: Vec<Option<usize>>,
@@ -564,6 +570,9 @@ impl Session {
             last_t_ns: 0,
             raw_t_ns: 0,
             pending_raw: Vec::new(),
+            serial_records: Vec::new(),
+            serial_frame_ends: Vec::new(),
+            serial_inputs: Vec::new(),
             first_t_ns: None,
             errors: ErrorTable::default(),
             gt_quat_sensor: Vec::new(),
@@ -1059,14 +1068,20 @@ impl Session {
             SourceEvent::SerialBytes { t_ns, bytes } => {
                 let _ = t_ns; // the recording timeline is the master clock; see the module doc
                 self.stats.bytes += bytes.len() as u64;
-                let mut groups = Vec::new();
+                // Every frame of the event is decoded first (link stats and the MCAP raw-bytes
+                // time come before any of its samples is processed), into buffers reused from
+                // one event to the next.
+                let mut records = std::mem::take(&mut self.serial_records);
+                let mut ends = std::mem::take(&mut self.serial_frame_ends);
+                records.clear();
+                ends.clear();
                 let mut rest: &[u8] = &bytes;
                 loop {
                     match self.decoder.feed(rest) {
                         Feed::NeedMore => break,
                         Feed::Frame { frame, rest: r, .. } => {
-                            let recs: Vec<ModuleRecord> = frame.records.iter().copied().collect();
-                            groups.push(recs);
+                            records.extend_from_slice(&frame.records);
+                            ends.push(records.len());
                             rest = r;
                         }
                         Feed::Error { error, rest: r } => {
@@ -1079,16 +1094,13 @@ impl Session {
                 self.stats.frames = ds.frames;
                 self.stats.crc_errors = u64::from(ds.bad_crc);
                 self.stats.decode_errors = ds.errors();
-                let mut decoded = Vec::with_capacity(groups.len());
-                for recs in groups {
-                    let mut inputs = Vec::with_capacity(recs.len());
-                    for r in recs {
-                        let t = self.serial_clock.unwrap(r.t_us);
-                        self.raw_t_ns = self.raw_t_ns.max(t.saturating_mul(1000));
-                        let s = self.sensor_for_module(r.module.get());
-                        inputs.push((s, Input::Record(r, t)));
-                    }
-                    decoded.push(inputs);
+                let mut inputs = std::mem::take(&mut self.serial_inputs);
+                inputs.clear();
+                for r in &records {
+                    let t = self.serial_clock.unwrap(r.t_us);
+                    self.raw_t_ns = self.raw_t_ns.max(t.saturating_mul(1000));
+                    let s = self.sensor_for_module(r.module.get());
+                    inputs.push((s, Input::Record(*r, t)));
                 }
                 // Logged at the time of the latest record they carried (or the previous one's);
                 // bytes before the first decoded record wait for its time.
@@ -1102,9 +1114,14 @@ impl Session {
                         m.write_serial_bytes(self.raw_t_ns, &bytes)?;
                     }
                 }
-                for inputs in decoded {
-                    self.push_group(inputs, true, None)?;
+                let mut start = 0;
+                for &end in &ends {
+                    self.push_group(inputs.get(start..end).unwrap_or(&[]), true, None)?;
+                    start = end;
                 }
+                self.serial_records = records;
+                self.serial_frame_ends = ends;
+                self.serial_inputs = inputs;
                 Ok(())
             }
             SourceEvent::Can(f) => {
@@ -1134,7 +1151,7 @@ impl Session {
                 for r in done {
                     let t = self.can_clock.unwrap(r.t_us);
                     let s = self.sensor_for_module(r.module.get());
-                    self.push_group(vec![(s, Input::Record(r, t))], false, None)?;
+                    self.push_group(&[(s, Input::Record(r, t))], false, None)?;
                 }
                 Ok(())
             }
@@ -1145,20 +1162,20 @@ impl Session {
                         inputs.push((i, Input::Si(*s)));
                     }
                 }
-                self.push_group(inputs, true, Some(row.t_s))?;
+                self.push_group(&inputs, true, Some(row.t_s))?;
                 self.score_row(&row);
                 Ok(())
             }
             SourceEvent::Sample { sensor, sample } => {
                 let s = self.sensor_for_name(&sensor);
-                self.push_group(vec![(s, Input::Si(sample))], false, None)
+                self.push_group(&[(s, Input::Si(sample))], false, None)
             }
         }
     }
 
     fn push_group(
         &mut self,
-        inputs: Vec<(usize, Input)>,
+        inputs: &[(usize, Input)],
         closes_tick: bool,
         t_s: Option<f64>,
     ) -> Result<()> {
@@ -1166,12 +1183,12 @@ impl Session {
             let t_now = inputs.iter().map(|(_, i)| input_t_us(i)).max();
             if let Some(t) = t_now {
                 let first = *t_first_us.get_or_insert(t);
-                buffer.push_back((inputs, closes_tick, t_s));
+                buffer.push_back((inputs.to_vec(), closes_tick, t_s));
                 if (t.saturating_sub(first)) as f64 * 1e-6 >= self.cfg.discovery_s {
                     self.end_discovery()?;
                 }
             } else {
-                buffer.push_back((inputs, closes_tick, t_s));
+                buffer.push_back((inputs.to_vec(), closes_tick, t_s));
             }
             return Ok(());
         }
@@ -1194,18 +1211,19 @@ impl Session {
         }
         self.start()?;
         for (inputs, closes, t_s) in buffer {
-            self.process_group(inputs, closes, t_s)?;
+            self.process_group(&inputs, closes, t_s)?;
         }
         Ok(())
     }
 
     fn process_group(
         &mut self,
-        inputs: Vec<(usize, Input)>,
+        inputs: &[(usize, Input)],
         closes_tick: bool,
         t_s: Option<f64>,
     ) -> Result<()> {
         for (sensor, input) in inputs {
+            let sensor = *sensor;
             if self.in_tick.get(sensor).copied().unwrap_or(false) {
                 self.close_tick(None)?;
             }
@@ -1217,10 +1235,10 @@ impl Session {
         Ok(())
     }
 
-    fn process_one(&mut self, sensor: usize, input: Input) -> Result<()> {
+    fn process_one(&mut self, sensor: usize, input: &Input) -> Result<()> {
         let st = &mut self.sensors[sensor];
-        let (raw, result) = match input {
-            Input::Record(rec, t_us) => {
+        let (raw, result) = match *input {
+            Input::Record(ref rec, t_us) => {
                 if let Some(last) = st.last_seq {
                     if !rec.flags.contains(imu_proto::RecordFlags::STALE) {
                         let gap = rec.sample_seq.wrapping_sub(last).wrapping_sub(1);
@@ -1235,11 +1253,11 @@ impl Session {
                 // The raw SI sample is only looked at by ticks and MCAP samples.
                 let raw =
                     if self.cfg.collect_ticks || (self.cfg.mcap_samples && self.mcap.is_some()) {
-                        decode_raw(&st.pipeline_cfg, &rec, t_us)
+                        decode_raw(&st.pipeline_cfg, rec, t_us)
                     } else {
                         ImuSample::empty(t_us)
                     };
-                (raw, st.pipeline.process_record(&rec, t_us))
+                (raw, st.pipeline.process_record(rec, t_us))
             }
             Input::Si(s) => (s, st.pipeline.process_sample(&s)),
         };
@@ -1536,7 +1554,7 @@ impl Session {
         for r in done {
             let t = self.can_clock.unwrap(r.t_us);
             let s = self.sensor_for_module(r.module.get());
-            self.push_group(vec![(s, Input::Record(r, t))], false, None)?;
+            self.push_group(&[(s, Input::Record(r, t))], false, None)?;
         }
         if matches!(self.phase, Phase::Discovering { .. }) {
             if self.sensors.is_empty() {
