@@ -1287,7 +1287,10 @@ impl Session {
         st.stats.t_last_us = Some(t);
         st.stats.samples += 1;
         st.window_samples += 1;
-        st.last_raw = raw;
+        // Only ticks look at the raw sample (MCAP samples take `raw` below).
+        if self.cfg.collect_ticks {
+            st.last_raw = raw;
+        }
         st.last_clean = clean;
         let tracker_index = st.tracker_index;
         self.in_tick[sensor] = true;
@@ -1328,17 +1331,19 @@ impl Session {
         let Some(tr) = self.tracker.as_ref() else {
             return Ok(());
         };
-        for (seg, q) in self.quats.iter_mut().enumerate() {
-            *q = if tr.sensor_started(seg) {
+        // One pass over the segments, asking the tracker once whether each has started.
+        for (seg, (q, q6)) in self.quats.iter_mut().zip(&mut self.quats_6d).enumerate() {
+            let started = tr.sensor_started(seg);
+            *q = if started {
                 tr.sensor_quat(seg).unwrap_or([f32::NAN; 4])
             } else {
                 [f32::NAN; 4]
             };
-            self.flags[seg] = tr.sensor_flags(seg).map_or(0, |f| f.0);
-        }
-        for (seg, q) in self.quats_6d.iter_mut().enumerate() {
-            *q = match tr.filter_output(seg) {
-                Some(o) if tr.sensor_started(seg) => o.quat_6d,
+            if let Some(f) = self.flags.get_mut(seg) {
+                *f = tr.sensor_flags(seg).map_or(0, |f| f.0);
+            }
+            *q6 = match tr.filter_output(seg) {
+                Some(o) if started => o.quat_6d,
                 _ => [f32::NAN; 4],
             };
         }
