@@ -153,6 +153,7 @@ impl SpatialJoint {
     /// [`step`](Self::step) for a parent that does not rotate (the world): the relative rate is
     /// the child's rate, so Heun's predictor is not needed and one exponential map is computed
     /// instead of two. Equal to `step(w_child_rad_s, &zero, dt_s, integration)`.
+    #[inline]
     pub fn step_fixed_parent(
         &mut self,
         w_child_rad_s: &Vector3<f32>,
@@ -187,6 +188,7 @@ impl SpatialJoint {
 /// sine and cosine come from their Taylor series to the θ⁴ term (truncation below 3e-11),
 /// without a square root or `sinf`/`cosf` — libm evaluates those with f64 kernels, which are
 /// soft-float on a Cortex-M4F.
+#[inline]
 pub fn exp_map(v: &Vector3<f32>) -> UnitQuaternion<f32> {
     let t2 = v.norm_squared();
     if t2 < 0.01 {

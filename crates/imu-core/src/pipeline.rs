@@ -61,6 +61,7 @@ pub enum AccModel {
 
 impl AccModel {
     /// Output words → m/s², sensor frame.
+    #[inline(always)]
     pub fn to_si(&self, words: [i16; 3]) -> Decoded {
         match self {
             Self::Lis331dlh(m) => m.to_si(words),
@@ -97,6 +98,7 @@ impl GyroModel {
     }
 
     /// Raw reading → rad/s, sensor frame, or the mismatch if the record carries the other kind.
+    #[inline(always)]
     pub fn to_si(&self, raw: &GyroRaw) -> Result<Decoded, PipelineError> {
         match (self, raw) {
             (Self::Lpr503al(m), GyroRaw::Adc2(adc)) => Ok(m.to_si(*adc)),
@@ -693,6 +695,8 @@ pub struct ModulePipeline {
     bias_known: bool,
     /// Time spent at rest with bias tracking since the bias became unknown, s.
     bias_learn_s: f32,
+    /// Gyro axes measured: the configuration's and the model's (derived from `config`).
+    gyr_axes: [bool; 3],
 }
 
 impl ModulePipeline {
@@ -726,6 +730,10 @@ impl ModulePipeline {
             calibrator: None,
             bias_known: false,
             bias_learn_s: 0.0,
+            gyr_axes: {
+                let m = config.gyro_model.axes_present();
+                core::array::from_fn(|i| config.gyr_axes_present[i] && m[i])
+            },
         };
         p.set_calibration(&config.calibration);
         p
@@ -905,11 +913,6 @@ impl ModulePipeline {
         Some(result)
     }
 
-    fn gyro_axes(&self) -> [bool; 3] {
-        let m = self.config.gyro_model.axes_present();
-        core::array::from_fn(|i| self.config.gyr_axes_present[i] && m[i])
-    }
-
     /// Process one raw record at unwrapped time `t_us` (µs; see [`TimeUnwrapper`]).
     pub fn process_record(
         &mut self,
@@ -941,7 +944,7 @@ impl ModulePipeline {
             mag = d.value;
             flags.insert(d.flags.0);
         }
-        let present = self.gyro_axes();
+        let present = self.gyr_axes;
         let stale = flags.contains(SampleFlags::STALE);
         if !stale {
             if let Some(last) = self.last_seq {
@@ -965,6 +968,7 @@ impl ModulePipeline {
         self.process_inner(s.t_us, s.acc_m_s2, s.gyr_rad_s, s.mag, s.flags, present)
     }
 
+    #[inline(always)]
     fn process_inner(
         &mut self,
         t_us: u64,
@@ -1004,20 +1008,17 @@ impl ModulePipeline {
         }
         self.last_t_us = Some(t_us);
 
-        // Gyroscope: validity, median, bias removal.
-        let gyr_sensor_present = gyr_in.iter().any(|v| !v.is_nan());
-        let mut gyr_valid = [f32::NAN; 3];
-        for i in 0..3 {
-            if !gyr_present[i] {
-                continue;
-            }
-            let implausible = libm::fabsf(gyr_in[i]) > self.config.gyr_abs_max_rad_s;
-            if gyr_in[i].is_finite() && !implausible {
-                gyr_valid[i] = gyr_in[i];
-                self.gyr_in_seen[i] = true;
-            } else if implausible || (gyr_sensor_present && self.gyr_in_seen[i]) {
-                flags.insert(SampleFlags::INVALID_VALUE);
-            }
+        // Gyroscope: validity, median, bias removal. A non-finite or implausible value of an
+        // axis the part has is invalid (flagged when implausible, or when the axis has had
+        // values and the rest of the sensor is there: a dropout); selects, not branches.
+        let (gyr_valid, gyr_invalid) = valid_axes(
+            gyr_in,
+            gyr_present,
+            self.config.gyr_abs_max_rad_s,
+            &mut self.gyr_in_seen,
+        );
+        if gyr_invalid {
+            flags.insert(SampleFlags::INVALID_VALUE);
         }
         let gyr_med = if self.config.median_gyro {
             let m = self
@@ -1037,16 +1038,14 @@ impl ModulePipeline {
         let gyr_out: Vec3 = core::array::from_fn(|i| gyr_med[i] - bias[i]);
 
         // Accelerometer: validity, optional median.
-        let acc_sensor_present = acc_in.iter().any(|v| !v.is_nan());
-        let mut acc_valid = [f32::NAN; 3];
-        for i in 0..3 {
-            let implausible = libm::fabsf(acc_in[i]) > self.config.acc_abs_max_m_s2;
-            if acc_in[i].is_finite() && !implausible {
-                acc_valid[i] = acc_in[i];
-                self.acc_in_seen[i] = true;
-            } else if implausible || (acc_sensor_present && self.acc_in_seen[i]) {
-                flags.insert(SampleFlags::INVALID_VALUE);
-            }
+        let (acc_valid, acc_invalid) = valid_axes(
+            acc_in,
+            [true; 3],
+            self.config.acc_abs_max_m_s2,
+            &mut self.acc_in_seen,
+        );
+        if acc_invalid {
+            flags.insert(SampleFlags::INVALID_VALUE);
         }
         let acc_out = if self.config.median_acc {
             self.median_acc.push(acc_valid).value
@@ -1170,6 +1169,25 @@ impl ModulePipeline {
 
 fn is_pos_finite(x: f32) -> bool {
     x.is_finite() && x > 0.0
+}
+
+/// The valid axes of a 3-axis reading (`NAN` elsewhere) and whether it is invalid: an axis in
+/// `present` whose value is non-finite or above `abs_max` is dropped; that is flagged when the
+/// value is implausible (above `abs_max`, infinities included) or when the axis has had
+/// values before (`seen`, updated here) while the sensor itself is there (some axis not NaN).
+#[inline]
+fn valid_axes(x: Vec3, present: [bool; 3], abs_max: f32, seen: &mut [bool; 3]) -> (Vec3, bool) {
+    let sensor_present = !(x[0].is_nan() && x[1].is_nan() && x[2].is_nan());
+    let mut out = [f32::NAN; 3];
+    let mut invalid = false;
+    for i in 0..3 {
+        let implausible = libm::fabsf(x[i]) > abs_max;
+        let ok = present[i] && x[i].is_finite() && !implausible;
+        out[i] = if ok { x[i] } else { f32::NAN };
+        invalid |= present[i] && !ok && (implausible || (sensor_present && seen[i]));
+        seen[i] |= ok;
+    }
+    (out, invalid)
 }
 
 #[cfg(test)]

@@ -225,6 +225,7 @@ impl RestDetector {
     /// specific force in m/s² (sensor frame; non-finite axes are ignored — a sensor with no
     /// finite axis, or a saturated one (`valid = false`), breaks rest). Returns whether the
     /// sensor is at rest.
+    #[inline(always)]
     pub fn update_with_bias(
         &mut self,
         dt_s: f32,
@@ -266,6 +267,7 @@ impl RestDetector {
         self.at_rest()
     }
 
+    #[inline(always)]
     fn check(&mut self, dt: f32, gyr: Vec3, bias: Option<Vec3>, acc: Vec3, valid: bool) -> Check {
         if !valid {
             return Check::Broken(RestViolation::Invalid);

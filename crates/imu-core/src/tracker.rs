@@ -881,9 +881,9 @@ impl Tracker {
             };
         let state = &mut self.sensors[sensor];
         if state.filtered {
-            let out = state.filter.update(sample);
+            let out = state.ori.get_or_insert(OriOutput::EMPTY);
+            state.filter.update_into(sample, out);
             flags.insert(out.flags.0);
-            state.ori = Some(out);
         }
         (state.prev, state.prev_sensor) = match (state.last_t_us, gap) {
             (Some(t), false) => (Some((t, state.w_seg)), Some((t, state.w_sensor))),

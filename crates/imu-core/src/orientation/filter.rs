@@ -36,6 +36,21 @@ pub struct OriOutput {
     pub heading_offset_rad: f32,
 }
 
+impl OriOutput {
+    /// A placeholder before any update: identity orientations, zero bias, no flags.
+    pub const EMPTY: Self = Self {
+        quat: quat::IDENTITY,
+        quat_6d: quat::IDENTITY,
+        bias_rad_s: [0.0; 3],
+        bias_sigma_rad_s: 0.0,
+        flags: SampleFlags(0),
+        at_rest: false,
+        acc_disturbed: false,
+        mag_disturbed: false,
+        heading_offset_rad: 0.0,
+    };
+}
+
 /// Second-order Butterworth low-pass over `N` values, as a continuous-time state-space system
 /// (`x'' = ω²(u − x) − √2·ω·x'`, `ω = √2/τ`, i.e. cutoff `√2/(2πτ)` Hz) integrated with each
 /// sample's own step, so irregular sample times need no coefficient recomputation. For its first
@@ -241,6 +256,10 @@ struct OriState {
     rb_lp: Lp2<2>,
     /// Low-pass of the squared bias-corrected rotation rate ((rad/s)²) over `tau_acc_s`.
     gyr_ms_lp: Lp2<1>,
+    /// A gyro axis has been missing for longer than `max_dt_s`: no bias update can run, so
+    /// the motion-bias low-passes (`r_lp`, `rb_lp`, `gyr_ms_lp`) are not kept; they restart
+    /// when the gyro is complete again.
+    bias_lp_idle: bool,
     bias_rad_s: [f32; 3],
     /// Bias covariance in (0.01 °/s)², row-major.
     bias_p: [f32; 9],
@@ -299,6 +318,7 @@ impl OriState {
             r_lp: Lp2::new(),
             rb_lp: Lp2::new(),
             gyr_ms_lp: Lp2::new(),
+            bias_lp_idle: false,
             bias_rad_s: [0.0; 3],
             bias_p: [p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0],
             bias_sigma_rad_s: bias_sigma(&[p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0]),
@@ -420,6 +440,14 @@ impl OriFilter {
     /// Feeds one sample and returns the updated estimate. Never panics; a non-finite or saturated
     /// value is skipped (its sensor's update is left out) and flagged.
     pub fn update(&mut self, sample: &ImuSample) -> OriOutput {
+        let mut out = OriOutput::EMPTY;
+        self.update_into(sample, &mut out);
+        out
+    }
+
+    /// [`update`](Self::update) writing the estimate into `out` (no copy of the output through
+    /// the stack: what a caller that keeps the latest output, like the tracker, wants).
+    pub fn update_into(&mut self, sample: &ImuSample, out: &mut OriOutput) {
         let mut flags = sample.flags;
         let p = self.params;
 
@@ -446,7 +474,7 @@ impl OriFilter {
         }
 
         // Gyro.
-        let gyr = sample.gyr_rad_s;
+        let gyr = &sample.gyr_rad_s;
         let gyr_axes_ok = [gyr[0].is_finite(), gyr[1].is_finite(), gyr[2].is_finite()];
         let gyr_all = gyr_axes_ok[0] && gyr_axes_ok[1] && gyr_axes_ok[2];
         if !gyr_all {
@@ -469,6 +497,15 @@ impl OriFilter {
             self.state.gyr_hold_s += dt_s;
         }
         let hold = self.state.gyr_hold_s <= p.max_dt_s;
+        if !hold {
+            self.state.bias_lp_idle = true;
+        } else if gyr_all && self.state.bias_lp_idle {
+            let s = &mut self.state;
+            s.bias_lp_idle = false;
+            s.r_lp.reset();
+            s.rb_lp.reset();
+            s.gyr_ms_lp.reset();
+        }
         let mut w = [0.0_f32; 3];
         for i in 0..3 {
             if gyr_axes_ok[i] {
@@ -498,9 +535,9 @@ impl OriFilter {
 
         // Accelerometer validity: an entirely absent accelerometer (all NAN) is simply skipped;
         // a partly missing or non-finite one is skipped and flagged.
-        let acc = sample.acc_m_s2;
-        let acc_absent = acc.iter().all(|a| a.is_nan());
-        let mut acc_ok = quat::all_finite(&acc);
+        let acc = &sample.acc_m_s2;
+        let acc_absent = acc[0].is_nan() && acc[1].is_nan() && acc[2].is_nan();
+        let mut acc_ok = quat::all_finite(acc);
         if !acc_ok && !acc_absent {
             flags.insert(SampleFlags::INVALID_VALUE);
         }
@@ -512,7 +549,7 @@ impl OriFilter {
             flags.insert(SampleFlags::ACC_SATURATED);
             acc_ok = false;
         }
-        let acc_n2 = quat::norm2(&acc);
+        let acc_n2 = quat::norm2(acc);
         if acc_ok && acc_n2 <= 1e-6 {
             // A zero specific force (free fall) carries no direction.
             acc_ok = false;
@@ -520,7 +557,7 @@ impl OriFilter {
 
         // Rest detection (needs a clean gyro and accelerometer).
         if dt_s > 0.0 && gyr_usable && acc_ok {
-            self.rest_step(&gyr, &acc, dt_s);
+            self.rest_step(gyr, acc, dt_s);
         } else if dt_s > 0.0 && (!gyr_usable || !acc_ok) {
             self.state.rest_t_s = 0.0;
             self.state.at_rest = false;
@@ -533,7 +570,7 @@ impl OriFilter {
         let bias_ok = gyr_usable && self.state.recovery_left_s <= 0.0;
         if acc_ok {
             let s = &mut self.state;
-            let acc_i = quat::rotate(&s.q_gyr, &acc);
+            let acc_i = quat::rotate(&s.q_gyr, acc);
             // External acceleration = specific force in the world frame minus gravity:
             // |a_w − g·e_z|² = |a|² − 2g·a_w,z + g² (a rotation keeps |a|), with a_w,z the
             // dot product of a_i with q_acc's z row.
@@ -579,8 +616,8 @@ impl OriFilter {
 
         // Heading correction from the magnetometer.
         if p.use_mag {
-            let mag = sample.mag;
-            let mag_finite = quat::all_finite(&mag);
+            let mag = &sample.mag;
+            let mag_finite = quat::all_finite(mag);
             let mag_absent = mag[0].is_nan() && mag[1].is_nan() && mag[2].is_nan();
             if !mag_finite && !mag_absent {
                 flags.insert(SampleFlags::INVALID_VALUE);
@@ -588,11 +625,11 @@ impl OriFilter {
             let mag_sat = sample.flags.contains(SampleFlags::MAG_SATURATED);
             if mag_finite
                 && !mag_sat
-                && quat::norm2(&mag) > 0.0
+                && quat::norm2(mag) > 0.0
                 && (dt_s > 0.0 || !self.state.mag_seen)
             {
                 let dt_m = if dt_s > 0.0 { dt_s } else { 1e-3 };
-                self.mag_step(&mag, dt_m);
+                self.mag_step(mag, dt_m);
             }
             if self.state.mag_seen && self.state.mag_disturbed {
                 flags.insert(SampleFlags::MAG_DISTURBED);
@@ -602,7 +639,7 @@ impl OriFilter {
         if self.state.at_rest {
             flags.insert(SampleFlags::AT_REST);
         }
-        self.output(flags)
+        self.output(flags, out);
     }
 
     /// Processes a slice of samples; `out` receives as many outputs as both slices allow.
@@ -612,25 +649,22 @@ impl OriFilter {
         }
     }
 
-    fn output(&self, flags: SampleFlags) -> OriOutput {
+    fn output(&self, flags: SampleFlags, out: &mut OriOutput) {
         let q6 = self.quat_6d();
-        let quat = if self.state.mag_seen {
+        out.quat = if self.state.mag_seen {
             let [c, s] = self.state.heading_cs;
             quat::normalize(&quat::mul(&[c, 0.0, 0.0, s], &q6))
         } else {
             q6
         };
-        OriOutput {
-            quat,
-            quat_6d: q6,
-            bias_rad_s: self.state.bias_rad_s,
-            bias_sigma_rad_s: self.state.bias_sigma_rad_s,
-            flags,
-            at_rest: self.state.at_rest,
-            acc_disturbed: self.state.acc_disturbed,
-            mag_disturbed: self.state.mag_seen && self.state.mag_disturbed,
-            heading_offset_rad: self.state.heading_rad,
-        }
+        out.quat_6d = q6;
+        out.bias_rad_s = self.state.bias_rad_s;
+        out.bias_sigma_rad_s = self.state.bias_sigma_rad_s;
+        out.flags = flags;
+        out.at_rest = self.state.at_rest;
+        out.acc_disturbed = self.state.acc_disturbed;
+        out.mag_disturbed = self.state.mag_seen && self.state.mag_disturbed;
+        out.heading_offset_rad = self.state.heading_rad;
     }
 
     /// Starts an empty correction block.
@@ -712,7 +746,7 @@ impl OriFilter {
         s.q_acc = quat::normalize(&quat::mul(&corr, &s.q_acc));
         s.q_acc_z_row = z_row(&s.q_acc);
 
-        if !(p.motion_bias_est || p.rest_bias_est) {
+        if !(p.motion_bias_est || p.rest_bias_est) || s.bias_lp_idle {
             return false;
         }
         let q6 = quat::mul(&s.q_acc, &s.q_gyr);
@@ -924,8 +958,8 @@ impl OriFilter {
             let (ch, sh) = if libm::fabsf(h) < 0.3 {
                 let h2 = h * h;
                 (
-                    1.0 - h2 / 2.0 + h2 * h2 / 24.0,
-                    h * (1.0 - h2 / 6.0 + h2 * h2 / 120.0),
+                    1.0 - h2 * 0.5 + h2 * h2 * (1.0 / 24.0),
+                    h * (1.0 - h2 * (1.0 / 6.0) + h2 * h2 * (1.0 / 120.0)),
                 )
             } else {
                 (libm::cosf(h), libm::sinf(h))

@@ -120,8 +120,10 @@ pub fn from_rotation_vector(rv: &[f32; 3]) -> Quat {
     let th2 = norm2(rv);
     let (c, s) = if th2 < 0.25 {
         // cos(θ/2) and sin(θ/2)/θ by their series in θ².
-        let c = 1.0 - th2 / 8.0 + th2 * th2 / 384.0;
-        let s = 0.5 - th2 / 48.0 + th2 * th2 / 3840.0;
+        // Multiplications by the reciprocals: a division per term would sit in every
+        // sample's dependency chain.
+        let c = 1.0 - th2 * (1.0 / 8.0) + th2 * th2 * (1.0 / 384.0);
+        let s = 0.5 - th2 * (1.0 / 48.0) + th2 * th2 * (1.0 / 3840.0);
         (c, s)
     } else {
         let th = sqrt(th2);
