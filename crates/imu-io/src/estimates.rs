@@ -133,12 +133,15 @@ impl<W: Write> EstimatesWriter<W> {
         }
         for (i, &(start, end)) in self.quat_spans.iter().enumerate() {
             let q6 = row.quats_6d.get(i).copied().unwrap_or([f32::NAN; 4]);
-            let q = row.quats.get(i).copied().unwrap_or([f32::NAN; 4]);
-            // Same bits, same text: copy the quaternion's columns.
-            if q6.map(f32::to_bits) == q.map(f32::to_bits) {
-                if let Some(p) = repeat(buf, pos, start, end) {
-                    pos = p;
-                    continue;
+            // Same bits, same text: copy the quaternion's columns (`w` compared first, the
+            // cheap test that fails when a magnetometer or the tracker makes them differ).
+            if let Some(q) = row.quats.get(i) {
+                if q6[0].to_bits() == q[0].to_bits() && q6.map(f32::to_bits) == q.map(f32::to_bits)
+                {
+                    if let Some(p) = repeat(buf, pos, start, end) {
+                        pos = p;
+                        continue;
+                    }
                 }
             }
             pos = comma_quat7(buf, pos, q6);
