@@ -168,18 +168,6 @@ fn rot_matrix(q: &Quat) -> [f32; 9] {
     ]
 }
 
-/// Third row of the rotation matrix of a unit quaternion: `z_row(q) · v` is the z component of
-/// `q` applied to `v`.
-#[inline]
-fn z_row(q: &Quat) -> [f32; 3] {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    [
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    ]
-}
-
 /// The largest standard deviation (rad/s) on the diagonal of a bias covariance kept in units
 /// of `BIAS_UNIT_RAD_S²`.
 #[inline]
@@ -242,8 +230,12 @@ struct OriState {
     /// Whether a first sample has set the clock.
     started: bool,
     last_t_us: u64,
-    /// Gyro strapdown integration: sensor → almost-inertial frame I.
-    q_gyr: Quat,
+    /// The 6D orientation `q_acc ⊗ q_gyr`, sensor → 6D world frame, where `q_gyr` (sensor →
+    /// almost-inertial frame I) is the gyro strapdown integration: kept as the product and
+    /// integrated directly (`q6 ← q6 ⊗ Δq` is `q_gyr ← q_gyr ⊗ Δq` seen through `q_acc`), so
+    /// the per-sample output and the rotation of the accelerometer need no product with
+    /// `q_acc`; a correction `q_acc ← c ⊗ q_acc` is `q6 ← c ⊗ q6`.
+    q6: Quat,
     /// Inclination correction: I → 6D world frame.
     q_acc: Quat,
     /// `[cos(δ/2), sin(δ/2)]` of the heading offset δ (6D → 9D world frame).
@@ -266,9 +258,6 @@ struct OriState {
     /// Standard deviation (rad/s) of the bias estimate, the largest over the axes of `bias_p`
     /// (kept with it: every output reports it).
     bias_sigma_rad_s: f32,
-    /// Third row of `q_acc`'s rotation matrix: the world-z component of a frame-I vector is its
-    /// dot product with this (kept with `q_acc`).
-    q_acc_z_row: [f32; 3],
     rest_gyr_lp: Lp2<3>,
     rest_acc_lp: Lp2<3>,
     rest_gyr_lp_last: [f32; 3],
@@ -282,10 +271,10 @@ struct OriState {
     last_w2: f32,
     recovery_left_s: f32,
     acc_disturbed: bool,
-    /// The current correction block: sum of the accelerometer readings rotated into frame I
+    /// The current correction block: sum of the accelerometer readings rotated into the 6D world frame
     /// (m/s²), their count, the block's length (s), the sum of the squared rates ((rad/s)²) and
     /// whether every sample of the block allowed a bias update.
-    blk_acc_i_sum: [f32; 3],
+    blk_acc_w_sum: [f32; 3],
     blk_n: u32,
     blk_dt_s: f32,
     blk_w2_sum: f32,
@@ -310,7 +299,7 @@ impl OriState {
         Self {
             started: false,
             last_t_us: 0,
-            q_gyr: quat::IDENTITY,
+            q6: quat::IDENTITY,
             q_acc: quat::IDENTITY,
             heading_cs: [1.0, 0.0],
             heading_rad: 0.0,
@@ -322,7 +311,6 @@ impl OriState {
             bias_rad_s: [0.0; 3],
             bias_p: [p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0],
             bias_sigma_rad_s: bias_sigma(&[p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0]),
-            q_acc_z_row: [0.0, 0.0, 1.0],
             rest_gyr_lp: Lp2::new(),
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
@@ -334,7 +322,7 @@ impl OriState {
             last_w2: 0.0,
             recovery_left_s: 0.0,
             acc_disturbed: false,
-            blk_acc_i_sum: [0.0; 3],
+            blk_acc_w_sum: [0.0; 3],
             blk_n: 0,
             blk_dt_s: 0.0,
             blk_w2_sum: 0.0,
@@ -412,7 +400,7 @@ impl OriFilter {
 
     /// Current heading-free (6D) orientation sensor → world, `[w, x, y, z]`.
     pub fn quat_6d(&self) -> Quat {
-        quat::normalize(&quat::mul(&self.state.q_acc, &self.state.q_gyr))
+        self.state.q6
     }
 
     /// Current orientation sensor → world including the magnetometer heading, `[w, x, y, z]`.
@@ -520,7 +508,7 @@ impl OriFilter {
             // A saturated reading is integrated as the best available lower bound of the rate;
             // the recovery below repairs the inclination afterwards.
             let dq = quat::from_rotation_vector(&[w[0] * dt_s, w[1] * dt_s, w[2] * dt_s]);
-            self.state.q_gyr = quat::normalize(&quat::mul(&self.state.q_gyr, &dq));
+            self.state.q6 = quat::normalize(&quat::mul(&self.state.q6, &dq));
         }
 
         // Recovery after a saturation ends or after a gap: rebuild the gravity reference.
@@ -570,16 +558,16 @@ impl OriFilter {
         let bias_ok = gyr_usable && self.state.recovery_left_s <= 0.0;
         if acc_ok {
             let s = &mut self.state;
-            let acc_i = quat::rotate(&s.q_gyr, acc);
-            // External acceleration = specific force in the world frame minus gravity:
-            // |a_w − g·e_z|² = |a|² − 2g·a_w,z + g² (a rotation keeps |a|), with a_w,z the
-            // dot product of a_i with q_acc's z row.
-            const G: f32 = STANDARD_GRAVITY_M_S2;
-            let acc_w_z = quat::dot(&s.q_acc_z_row, &acc_i);
-            s.acc_disturbed = acc_n2 - 2.0 * G * acc_w_z + G * G > sq(p.acc_dist_th_m_s2);
+            // The reading in the 6D world frame; the block sums it there (`q_acc` is constant
+            // within a block, so the mean is turned into frame I once, when the block ends).
+            let mut acc_w = quat::rotate(&s.q6, acc);
+            let acc_w_sum = acc_w;
+            // External acceleration = specific force in the world frame minus gravity.
+            acc_w[2] -= STANDARD_GRAVITY_M_S2;
+            s.acc_disturbed = quat::norm2(&acc_w) > sq(p.acc_dist_th_m_s2);
             let first = s.acc_lp.initialising() && dt_s == 0.0 && s.blk_n == 0;
             if dt_s > 0.0 || first {
-                for (sum, a) in s.blk_acc_i_sum.iter_mut().zip(acc_i) {
+                for (sum, a) in s.blk_acc_w_sum.iter_mut().zip(acc_w_sum) {
                     *sum += a;
                 }
                 s.blk_n += 1;
@@ -598,11 +586,12 @@ impl OriFilter {
         let block_done = !(s.blk_dt_s < p.correction_period_s);
         if s.blk_n > 0 && (block_done || s.acc_lp.initialising()) {
             let inv_n = 1.0 / s.blk_n as f32;
-            let acc_i = [
-                s.blk_acc_i_sum[0] * inv_n,
-                s.blk_acc_i_sum[1] * inv_n,
-                s.blk_acc_i_sum[2] * inv_n,
+            let acc_w = [
+                s.blk_acc_w_sum[0] * inv_n,
+                s.blk_acc_w_sum[1] * inv_n,
+                s.blk_acc_w_sum[2] * inv_n,
             ];
+            let acc_i = quat::rotate_inv(&s.q_acc, &acc_w);
             let w2 = s.blk_w2_sum * inv_n;
             let (dt_blk, blk_bias_ok) = (s.blk_dt_s, s.blk_bias_ok);
             self.reset_block();
@@ -670,7 +659,7 @@ impl OriFilter {
     /// Starts an empty correction block.
     fn reset_block(&mut self) {
         let s = &mut self.state;
-        s.blk_acc_i_sum = [0.0; 3];
+        s.blk_acc_w_sum = [0.0; 3];
         s.blk_n = 0;
         s.blk_dt_s = 0.0;
         s.blk_w2_sum = 0.0;
@@ -744,13 +733,12 @@ impl OriFilter {
             [0.0, 1.0, 0.0, 0.0]
         };
         s.q_acc = quat::normalize(&quat::mul(&corr, &s.q_acc));
-        s.q_acc_z_row = z_row(&s.q_acc);
+        s.q6 = quat::normalize(&quat::mul(&corr, &s.q6));
 
         if !(p.motion_bias_est || p.rest_bias_est) || s.bias_lp_idle {
             return false;
         }
-        let q6 = quat::mul(&s.q_acc, &s.q_gyr);
-        let r = rot_matrix(&q6);
+        let r = rot_matrix(&s.q6);
         let b = s.bias_rad_s;
         let rb = [
             r[0] * b[0] + r[1] * b[1] + r[2] * b[2],
