@@ -115,10 +115,18 @@ impl<W: Write> EstimatesWriter<W> {
         // general formatter behind them is out of line.
         let buf = &mut *c.buf;
         let mut pos = c.pos;
-        for (i, span) in self.quat_spans.iter_mut().enumerate() {
-            let q = row.quats.get(i).copied().unwrap_or([f32::NAN; 4]);
+        // Sensors with a quaternion in the row, then the NaN padding of the others.
+        let nan4 = [f32::NAN; 4];
+        let have = row.quats.len().min(self.quat_spans.len());
+        let (spans_have, spans_pad) = self.quat_spans.split_at_mut(have);
+        for (span, q) in spans_have.iter_mut().zip(row.quats) {
             let start = pos;
-            pos = comma_quat7(buf, pos, q);
+            pos = comma_quat7(buf, pos, *q);
+            *span = (start, pos);
+        }
+        for span in spans_pad {
+            let start = pos;
+            pos = comma_quat7(buf, pos, nan4);
             *span = (start, pos);
         }
         for (j, kind) in self.joints.iter().enumerate() {
@@ -131,8 +139,9 @@ impl<W: Write> EstimatesWriter<W> {
                 pos = comma_fixed7(buf, pos, *a);
             }
         }
-        for (i, &(start, end)) in self.quat_spans.iter().enumerate() {
-            let q6 = row.quats_6d.get(i).copied().unwrap_or([f32::NAN; 4]);
+        let have_6d = row.quats_6d.len().min(self.quat_spans.len());
+        let (spans_have, spans_pad) = self.quat_spans.split_at(have_6d);
+        for (i, (&(start, end), q6)) in spans_have.iter().zip(row.quats_6d).enumerate() {
             // Same bits, same text: copy the quaternion's columns (`w` compared first, the
             // cheap test that fails when a magnetometer or the tracker makes them differ).
             if let Some(q) = row.quats.get(i) {
@@ -144,10 +153,17 @@ impl<W: Write> EstimatesWriter<W> {
                     }
                 }
             }
-            pos = comma_quat7(buf, pos, q6);
+            pos = comma_quat7(buf, pos, *q6);
         }
-        for i in 0..self.n_sensors {
-            pos = comma_uint(buf, pos, row.flags.get(i).copied().unwrap_or(0));
+        for _ in spans_pad {
+            pos = comma_quat7(buf, pos, nan4);
+        }
+        let have_flags = row.flags.len().min(self.n_sensors);
+        for &f in &row.flags[..have_flags] {
+            pos = comma_uint(buf, pos, f);
+        }
+        for _ in have_flags..self.n_sensors {
+            pos = comma_uint(buf, pos, 0);
         }
         let mut c = Cursor { buf, pos };
         c.byte(b'\n');
@@ -745,32 +761,46 @@ mod tests {
             let flags: Vec<u16> = (0..5)
                 .map(|i| [0, 7, 16, 1234, u16::MAX][(row + i) % 5])
                 .collect();
-            // Short slices are padded with NaN (and flags with 0).
-            let n = if row % 7 == 0 { 3 } else { 5 };
+            // Short slices are padded with NaN (and flags with 0), each on its own; entries past
+            // the sensor count are ignored.
+            let len = |k: usize| match (row / k) % 4 {
+                0 => 3,
+                1 => 6,
+                _ => 5,
+            };
+            let (nq, n6, nf) = (len(1), len(3), len(7));
+            let ext = |q: &[[f32; 4]]| {
+                let mut v = q.to_vec();
+                v.push([0.25; 4]);
+                v
+            };
+            let (quats, quats_6d) = (ext(&quats), ext(&quats_6d));
+            let mut flags = flags;
+            flags.push(99);
             let t_s = row as f64 * 1e-3;
             w.write_row(&EstimateRow {
                 t_s,
-                quats: &quats[..n],
+                quats: &quats[..nq],
                 joints: &joint_vals,
-                quats_6d: &quats_6d[..n],
-                flags: &flags[..n],
+                quats_6d: &quats_6d[..n6],
+                flags: &flags[..nf],
             })
             .unwrap();
             let mut b = Vec::new();
             push_fixed(&mut b, t_s, 6);
             let pad = |v: &[[f32; 4]], i: usize| v.get(i).copied().unwrap_or([f32::NAN; 4]);
             let mut vals: Vec<f32> = Vec::new();
-            (0..5).for_each(|i| vals.extend(pad(&quats[..n], i)));
+            (0..5).for_each(|i| vals.extend(pad(&quats[..nq], i)));
             vals.push(joint_vals[0][0]);
             vals.extend(joint_vals[1]);
-            (0..5).for_each(|i| vals.extend(pad(&quats_6d[..n], i)));
+            (0..5).for_each(|i| vals.extend(pad(&quats_6d[..n6], i)));
             for v in vals {
                 b.push(b',');
                 push_fixed(&mut b, f64::from(v), 7);
             }
             for i in 0..5 {
                 b.extend_from_slice(
-                    format!(",{}", flags[..n].get(i).copied().unwrap_or(0)).as_bytes(),
+                    format!(",{}", flags[..nf].get(i).copied().unwrap_or(0)).as_bytes(),
                 );
             }
             b.push(b'\n');
