@@ -919,6 +919,20 @@ impl ModulePipeline {
         rec: &ModuleRecord,
         t_us: u64,
     ) -> Result<ImuSample, PipelineError> {
+        let mut out = ImuSample::empty(t_us);
+        self.process_record_into(rec, t_us, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`process_record`](Self::process_record) writing the output sample into `out` (left
+    /// unchanged on an error): a caller that keeps the latest sample avoids copying it through
+    /// the stack.
+    pub fn process_record_into(
+        &mut self,
+        rec: &ModuleRecord,
+        t_us: u64,
+        out: &mut ImuSample,
+    ) -> Result<(), PipelineError> {
         let mut flags = SampleFlags(0);
         if rec.flags.contains(RecordFlags::STALE) {
             flags.insert(SampleFlags::STALE);
@@ -954,20 +968,41 @@ impl ModulePipeline {
                 }
             }
         }
-        let out = self.process_inner(t_us, acc, gyr, mag, flags, present)?;
+        self.process_inner(t_us, acc, gyr, mag, flags, present, out)?;
         if !stale {
             self.last_seq = Some(rec.sample_seq);
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Process one SI sample (CSV input: the sensor model is skipped; median, bias removal,
     /// rest detection, bias tracking and the KFs still apply). Input flags are kept.
     pub fn process_sample(&mut self, s: &ImuSample) -> Result<ImuSample, PipelineError> {
-        let present = self.config.gyr_axes_present;
-        self.process_inner(s.t_us, s.acc_m_s2, s.gyr_rad_s, s.mag, s.flags, present)
+        let mut out = ImuSample::empty(s.t_us);
+        self.process_sample_into(s, &mut out)?;
+        Ok(out)
     }
 
+    /// [`process_sample`](Self::process_sample) writing the output sample into `out` (left
+    /// unchanged on an error).
+    pub fn process_sample_into(
+        &mut self,
+        s: &ImuSample,
+        out: &mut ImuSample,
+    ) -> Result<(), PipelineError> {
+        let present = self.config.gyr_axes_present;
+        self.process_inner(
+            s.t_us,
+            s.acc_m_s2,
+            s.gyr_rad_s,
+            s.mag,
+            s.flags,
+            present,
+            out,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn process_inner(
         &mut self,
@@ -977,7 +1012,8 @@ impl ModulePipeline {
         mag_in: Vec3,
         flags_in: SampleFlags,
         gyr_present: [bool; 3],
-    ) -> Result<ImuSample, PipelineError> {
+        dst: &mut ImuSample,
+    ) -> Result<(), PipelineError> {
         let dt_s = match self.last_t_us {
             Some(prev) if t_us < prev => {
                 return Err(PipelineError::TimeWentBackwards {
@@ -1004,7 +1040,8 @@ impl ModulePipeline {
             out.flags = SampleFlags(
                 SampleFlags::STALE | (self.last_out.flags.0 & SampleFlags::AT_REST) | flags.0,
             );
-            return Ok(out);
+            *dst = out;
+            return Ok(());
         }
         self.last_t_us = Some(t_us);
 
@@ -1065,22 +1102,26 @@ impl ModulePipeline {
         // Rest detection on the median output before bias removal, so that an unknown
         // bias cannot keep the sensor from ever being at rest (latest value of a sensor
         // absent from this sample is held).
-        if gyr_med.iter().any(|v| v.is_finite()) {
-            self.last_gyr_rad_s = gyr_med;
-        }
-        if acc_out.iter().all(|v| v.is_finite()) {
-            self.last_acc_m_s2 = acc_out;
-        }
+        // (Held values go to the detector from locals: reading the fields straight back after
+        // storing them stalls on store forwarding.)
+        let gyr_rest = if gyr_med.iter().any(|v| v.is_finite()) {
+            gyr_med
+        } else {
+            self.last_gyr_rad_s
+        };
+        let acc_rest = if acc_out.iter().all(|v| v.is_finite()) {
+            acc_out
+        } else {
+            self.last_acc_m_s2
+        };
+        self.last_gyr_rad_s = gyr_rest;
+        self.last_acc_m_s2 = acc_rest;
         let sat = SampleFlags::ACC_SATURATED | SampleFlags::GYR_SATURATED;
         let valid = flags.0 & sat == 0;
         let known_bias = if self.bias_known { Some(bias) } else { None };
-        let at_rest = self.rest.update_with_bias(
-            dt_s,
-            self.last_gyr_rad_s,
-            known_bias,
-            self.last_acc_m_s2,
-            valid,
-        );
+        let at_rest = self
+            .rest
+            .update_with_bias(dt_s, gyr_rest, known_bias, acc_rest, valid);
         if at_rest {
             flags.insert(SampleFlags::AT_REST);
         }
@@ -1163,7 +1204,8 @@ impl ModulePipeline {
             flags,
         };
         self.last_out = out;
-        Ok(out)
+        *dst = out;
+        Ok(())
     }
 }
 

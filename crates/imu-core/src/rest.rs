@@ -372,9 +372,9 @@ impl RestDetector {
                 anchor[0] * m[1] - anchor[1] * m[0],
             ];
             let dot = anchor[0] * m[0] + anchor[1] * m[1] + anchor[2] * m[2];
-            let (c2, _) = finite_sq_norm(c);
-            let (an2, _) = finite_sq_norm(anchor);
-            let (mn2, _) = finite_sq_norm(m);
+            // Both means are of finite readings (three finite axes are required above).
+            let sq = |v: Vec3| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+            let (c2, an2, mn2) = (sq(c), sq(anchor), sq(m));
             if dot < 0.0 || c2 > self.dir_sin2 * an2 * mn2 {
                 return Check::Broken(RestViolation::AccDirection);
             }
@@ -392,6 +392,7 @@ fn sin_0_to_half_pi(x: f32) -> f32 {
 }
 
 impl RestDetector {
+    #[inline(always)]
     fn update_gyr_mean(&mut self, dt: f32, gyr: Vec3) {
         let g_alpha = self.gyr_alpha.get(dt, self.config.gyr_mean_tau_s);
         for i in 0..3 {
@@ -443,6 +444,7 @@ impl LowPassAlpha {
 }
 
 /// Squared norm over the finite axes, and how many there were.
+#[inline(always)]
 fn finite_sq_norm(v: Vec3) -> (f32, usize) {
     let mut s = 0.0;
     let mut n = 0;

@@ -1370,7 +1370,7 @@ impl Tracker {
     /// World orientation of root segment `i` from its source.
     fn root_rotation(&self, i: usize) -> UnitQuaternion<f32> {
         let s = &self.sensors[i];
-        match s.ori {
+        match &s.ori {
             Some(o) if self.root_uses_filter(i) => {
                 if self.mount_identity & (1 << i) != 0 {
                     from_array(&o.quat)
@@ -1397,6 +1397,9 @@ impl Tracker {
     /// Composed world orientation of segment `i` (segment → world): the root's orientation
     /// composed down the path with the joint rotations, O(depth).
     fn segment_abs(&self, i: usize) -> UnitQuaternion<f32> {
+        if self.chain.parent_joint(i).is_none() {
+            return self.root_rotation(i);
+        }
         let mut path = [0u8; MAX_LINKS];
         let mut len = 0;
         let mut seg = i;
@@ -1639,7 +1642,7 @@ impl Tracker {
     pub fn sensor_quat(&self, i: usize) -> Option<[f32; 4]> {
         let seg = self.chain.segment(i)?;
         if self.mount_identity & (1 << i) != 0 {
-            if let (true, Some(o)) = (self.chain.is_root(i), self.sensors[i].ori) {
+            if let (true, Some(o)) = (self.chain.is_root(i), &self.sensors[i].ori) {
                 if self.root_uses_filter(i) {
                     // A root on its filter with the identity mount: the filter's orientation,
                     // as `segment_abs · mount` gives it, without the identity products.

@@ -1257,19 +1257,22 @@ impl Session {
                     } else {
                         ImuSample::empty(t_us)
                     };
-                (raw, st.pipeline.process_record(rec, t_us))
+                // Written in place: the latest sample is kept there anyway, and a copy through
+                // the stack stalls on store forwarding.
+                (
+                    raw,
+                    st.pipeline
+                        .process_record_into(rec, t_us, &mut st.last_clean),
+                )
             }
-            Input::Si(s) => (s, st.pipeline.process_sample(&s)),
+            Input::Si(s) => (s, st.pipeline.process_sample_into(&s, &mut st.last_clean)),
         };
-        let clean = match result {
-            Ok(c) => c,
-            Err(e) => {
-                st.stats.rejected += 1;
-                st.stats.last_rejection = Some(e.to_string());
-                return Ok(());
-            }
-        };
-        let t = clean.t_us;
+        if let Err(e) = result {
+            st.stats.rejected += 1;
+            st.stats.last_rejection = Some(e.to_string());
+            return Ok(());
+        }
+        let t = st.last_clean.t_us;
         if let Some(last) = st.stats.t_last_us {
             let dt = t.saturating_sub(last);
             st.stats.max_gap_us = st.stats.max_gap_us.max(dt);
@@ -1291,18 +1294,18 @@ impl Session {
         if self.cfg.collect_ticks {
             st.last_raw = raw;
         }
-        st.last_clean = clean;
         let tracker_index = st.tracker_index;
         self.in_tick[sensor] = true;
         self.tick_t_us = Some(self.tick_t_us.map_or(t, |x| x.max(t)));
         self.last_t_ns = self.last_t_ns.max(t.saturating_mul(1000));
         self.first_t_ns.get_or_insert(t.saturating_mul(1000));
         if !self.axis_collectors.is_empty() {
+            let clean = self.sensors[sensor].last_clean;
             self.collect_axes(sensor, &clean)?;
         }
         let collect_only = self.cfg.axis_estimation == AxisEstimation::CollectOnly;
         if let (Some(ti), Some(tr), false) = (tracker_index, self.tracker.as_mut(), collect_only) {
-            if let Err(e) = tr.update(ti, &clean) {
+            if let Err(e) = tr.update(ti, &self.sensors[sensor].last_clean) {
                 let st = &mut self.sensors[sensor].stats;
                 st.rejected += 1;
                 st.last_rejection = Some(e.to_string());
@@ -1310,9 +1313,9 @@ impl Session {
         }
         if self.cfg.mcap_samples {
             if let Some(m) = &mut self.mcap {
-                let name = &self.sensors[sensor].name;
-                m.write_sample(name, false, t * 1000, &raw)?;
-                m.write_sample(name, true, t * 1000, &clean)?;
+                let st = &self.sensors[sensor];
+                m.write_sample(&st.name, false, t * 1000, &raw)?;
+                m.write_sample(&st.name, true, t * 1000, &st.last_clean)?;
             }
         }
         Ok(())
