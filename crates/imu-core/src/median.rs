@@ -71,7 +71,7 @@ impl<const N: usize> Median<N> {
     ///
     /// A non-finite `x` (NaN, ±inf) is rejected: the window is left unchanged and `None` is
     /// returned, so an invalid reading never enters the window.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn push(&mut self, x: f32) -> Option<MedianOutput> {
         if !x.is_finite() {
             return None;
@@ -111,7 +111,7 @@ impl<const N: usize> Median<N> {
     /// (a plain median of 3 on a rising ramp returns the previous sample; gating on the jump
     /// alone substituted that lagged value exactly at the fastest moments: BROAD trial 06,
     /// 9D total 4.6° → 8.6°). A NaN or negative `gate` gives the plain median.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn push_gated(&mut self, x: f32, gate: f32) -> Option<MedianOutput> {
         let m = self.push(x)?;
         let plain = gate.is_nan() || gate < 0.0;
@@ -210,7 +210,7 @@ impl<const N: usize> Median3Axis<N> {
 
     /// Push one 3-axis sample through the spike gate of [`Median::push_gated`] (per axis);
     /// `None` = plain median.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn push_gated(&mut self, x: Vec3, gate: Option<f32>) -> Median3Output {
         let Some(gate) = gate else {
             return self.push(x);
@@ -233,7 +233,7 @@ impl<const N: usize> Median3Axis<N> {
     }
 
     /// Push one 3-axis sample; non-finite axes are rejected (window unchanged, output `NAN`).
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn push(&mut self, x: Vec3) -> Median3Output {
         let mut out = Median3Output {
             value: [f32::NAN; 3],

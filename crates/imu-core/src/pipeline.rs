@@ -61,7 +61,7 @@ pub enum AccModel {
 
 impl AccModel {
     /// Output words → m/s², sensor frame.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn to_si(&self, words: [i16; 3]) -> Decoded {
         match self {
             Self::Lis331dlh(m) => m.to_si(words),
@@ -98,7 +98,7 @@ impl GyroModel {
     }
 
     /// Raw reading → rad/s, sensor frame, or the mismatch if the record carries the other kind.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn to_si(&self, raw: &GyroRaw) -> Result<Decoded, PipelineError> {
         match (self, raw) {
             (Self::Lpr503al(m), GyroRaw::Adc2(adc)) => Ok(m.to_si(*adc)),
@@ -1002,8 +1002,12 @@ impl ModulePipeline {
         )
     }
 
+    // The per-sample stages are forced inline on hosts: the sample then stays in registers
+    // (copying [f32; 3] values through the stack stalls on store forwarding, measured on the
+    // replay). On a microcontroller (`target_os = "none"`) they are left to the compiler, which
+    // keeps the flash footprint.
     #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     fn process_inner(
         &mut self,
         t_us: u64,

@@ -225,7 +225,7 @@ impl RestDetector {
     /// specific force in m/s² (sensor frame; non-finite axes are ignored — a sensor with no
     /// finite axis, or a saturated one (`valid = false`), breaks rest). Returns whether the
     /// sensor is at rest.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn update_with_bias(
         &mut self,
         dt_s: f32,
@@ -267,7 +267,7 @@ impl RestDetector {
         self.at_rest()
     }
 
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     fn check(&mut self, dt: f32, gyr: Vec3, bias: Option<Vec3>, acc: Vec3, valid: bool) -> Check {
         if !valid {
             return Check::Broken(RestViolation::Invalid);
@@ -392,7 +392,7 @@ fn sin_0_to_half_pi(x: f32) -> f32 {
 }
 
 impl RestDetector {
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     fn update_gyr_mean(&mut self, dt: f32, gyr: Vec3) {
         let g_alpha = self.gyr_alpha.get(dt, self.config.gyr_mean_tau_s);
         for i in 0..3 {
@@ -444,7 +444,7 @@ impl LowPassAlpha {
 }
 
 /// Squared norm over the finite axes, and how many there were.
-#[inline(always)]
+#[cfg_attr(not(target_os = "none"), inline(always))]
 fn finite_sq_norm(v: Vec3) -> (f32, usize) {
     let mut s = 0.0;
     let mut n = 0;

@@ -100,7 +100,7 @@ impl Lis331dlh {
     }
 
     /// Output words (x, y, z) → specific force in m/s², sensor frame.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn to_si(&self, words: [i16; 3]) -> Decoded {
         let lsb = self.lsb_m_s2();
         let mut value = [0.0; 3];
@@ -227,7 +227,7 @@ impl Lpr503al {
     }
 
     /// ADC counts (x, y) → angular rate in rad/s, sensor frame; z is `NAN`.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn to_si(&self, adc: [u16; 2]) -> Decoded {
         let max = self.max_count();
         let vpc = self.volts_per_count();
@@ -417,7 +417,7 @@ impl Digital3 {
     }
 
     /// Output words → SI value in the sensor frame.
-    #[inline(always)]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn to_si(&self, words: [i16; 3]) -> Decoded {
         let shift = u32::from(self.right_shift.min(15));
         let mut part = [0.0; 3];
