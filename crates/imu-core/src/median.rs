@@ -130,6 +130,13 @@ impl<const N: usize> Median<N> {
     /// Largest minus smallest of the window's samples other than the newest (0 when fewer
     /// than two are held).
     fn history_spread(&self) -> f32 {
+        if N == 3 && self.len == 3 {
+            // The two samples other than the newest: the one at `head` (the oldest) and the
+            // one after it. `hi − lo` of two finite values is their absolute difference.
+            let a = self.buf[self.head % 3];
+            let b = self.buf[(self.head + 1) % 3];
+            return libm::fabsf(a - b);
+        }
         let newest = if self.head == 0 { N - 1 } else { self.head - 1 };
         let mut lo = f32::INFINITY;
         let mut hi = f32::NEG_INFINITY;
