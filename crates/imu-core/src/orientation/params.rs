@@ -87,8 +87,9 @@ pub struct OriParams {
     /// this long (s) the bias estimation pauses.
     pub recovery_s: f32,
     /// Step (s) of the inclination correction and the bias estimation. The gyro is integrated
-    /// and the outputs are produced at every sample; the accelerometer, rotated into the
-    /// almost-inertial frame at every sample, is averaged over blocks of at least this length
+    /// and the outputs are produced at every sample; the accelerometer, rotated at every sample
+    /// (into the 6D world frame, which within a block is the almost-inertial frame turned by
+    /// the block's fixed inclination correction), is averaged over blocks of at least this length
     /// (a box-car anti-alias in front of the `tau_acc_s` low-pass, whose cutoff is about
     /// 0.075 Hz at the default 3 s), and the correction and the bias Kalman update run once per
     /// block. At 1 kHz the default 5 ms makes blocks of 5 samples and costs a fifth of the
