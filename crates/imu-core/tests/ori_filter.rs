@@ -117,6 +117,46 @@ fn estimates_a_constant_bias_in_motion() {
 }
 
 #[test]
+fn motion_bias_estimation_resumes_after_a_long_gyro_dropout() {
+    // While a gyro axis is missing for longer than max_dt_s the filter stops keeping its
+    // motion-bias statistics; when the axis comes back they restart. A 5 s dropout of z at
+    // 60 s must leave the in-motion bias estimate at the end as good as without it.
+    let bias = [0.012, -0.02, 0.016];
+    let sim = Sim {
+        gyr_bias: bias,
+        with_mag: false,
+        seed: 7,
+        ..Sim::default()
+    };
+    let steps = simulate(&sim, 300.0, rich_motion(0.4), none, none);
+    let mut holed = simulate(&sim, 300.0, rich_motion(0.4), none, none);
+    for st in holed.iter_mut() {
+        let t = st.sample.t_us as f64 * 1e-6;
+        if (60.0..65.0).contains(&t) {
+            st.sample.gyr_rad_s[2] = f32::NAN;
+        }
+    }
+    let plain = run(OriParams::default(), &steps);
+    let outs = run(OriParams::default(), &holed);
+    let (a, b) = (plain.last().unwrap(), outs.last().unwrap());
+    for k in 0..3 {
+        let err = (b.bias_rad_s[k] as f64 - bias[k]).abs().to_degrees();
+        assert!(
+            err < 0.1,
+            "axis {k}: bias error {err} °/s after the dropout"
+        );
+        let d = (b.bias_rad_s[k] - a.bias_rad_s[k]).abs().to_degrees();
+        assert!(d < 0.05, "axis {k}: {d} °/s from the run without dropout");
+    }
+    // Bias updates resume once the statistics have refilled (tau_acc_s = 3 s).
+    let resumed = outs
+        .iter()
+        .zip(&holed)
+        .any(|(o, st)| st.sample.t_us > 70_000_000 && o.flags.contains(SampleFlags::BIAS_UPDATED));
+    assert!(resumed, "no bias update after the dropout");
+}
+
+#[test]
 fn rejects_a_transient_external_acceleration() {
     // Slow motion with a 1 s horizontal shove at t = 20 s: the sensor is moved by 0.5 m and
     // stops again; the acceleration peaks at 3.1 m/s² (an 18° false tilt if taken as gravity).
