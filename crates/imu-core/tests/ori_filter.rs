@@ -89,8 +89,9 @@ fn estimates_a_constant_bias_at_rest() {
     );
 }
 
-#[test]
-fn estimates_a_constant_bias_in_motion() {
+/// Five minutes of rich motion, never at rest, with a constant gyro bias (rad/s), no
+/// magnetometer.
+fn biased_motion() -> ([f64; 3], Vec<Step>) {
     let bias = [0.012, -0.02, 0.016];
     let sim = Sim {
         gyr_bias: bias,
@@ -98,7 +99,12 @@ fn estimates_a_constant_bias_in_motion() {
         seed: 7,
         ..Sim::default()
     };
-    let steps = simulate(&sim, 300.0, rich_motion(0.4), none, none);
+    (bias, simulate(&sim, 300.0, rich_motion(0.4), none, none))
+}
+
+#[test]
+fn estimates_a_constant_bias_in_motion() {
+    let (bias, steps) = biased_motion();
     let outs = run(OriParams::default(), &steps);
     // Never at rest in this run: the estimate comes from the inclination corrections alone.
     assert!(outs.iter().skip(200).all(|o| !o.at_rest));
@@ -121,15 +127,8 @@ fn motion_bias_estimation_resumes_after_a_long_gyro_dropout() {
     // While a gyro axis is missing for longer than max_dt_s the filter stops keeping its
     // motion-bias statistics; when the axis comes back they restart. A 5 s dropout of z at
     // 60 s must leave the in-motion bias estimate at the end as good as without it.
-    let bias = [0.012, -0.02, 0.016];
-    let sim = Sim {
-        gyr_bias: bias,
-        with_mag: false,
-        seed: 7,
-        ..Sim::default()
-    };
-    let steps = simulate(&sim, 300.0, rich_motion(0.4), none, none);
-    let mut holed = simulate(&sim, 300.0, rich_motion(0.4), none, none);
+    let (bias, steps) = biased_motion();
+    let (_, mut holed) = biased_motion();
     for st in holed.iter_mut() {
         let t = st.sample.t_us as f64 * 1e-6;
         if (60.0..65.0).contains(&t) {

@@ -37,7 +37,7 @@ pub struct OriOutput {
 }
 
 impl OriOutput {
-    /// A placeholder before any update: identity orientations, zero bias, no flags.
+    /// The output before any update: identity orientations, zero bias, no flags.
     pub const EMPTY: Self = Self {
         quat: quat::IDENTITY,
         quat_6d: quat::IDENTITY,
