@@ -869,16 +869,8 @@ impl Tracker {
             && self.child_joints[sensor] == 0
             && self.chain.parent_joint(sensor).is_none()
             && self.sensors[sensor].filtered
-            && {
-                // `ever_missing_axes` as it will be after this sample.
-                let s = &self.sensors[sensor];
-                let ever = s.ever_missing_axes | missing;
-                match cfg.root_source {
-                    RootSource::Filter => true,
-                    RootSource::Gyro => false,
-                    RootSource::Auto => cfg.roots_from_filter() && ever == 0,
-                }
-            };
+            // (`ever_missing_axes` as it will be after this sample.)
+            && self.filter_is_root_source(self.sensors[sensor].ever_missing_axes | missing);
         let state = &mut self.sensors[sensor];
         if state.filtered {
             let out = state.ori.get_or_insert(OriOutput::EMPTY);
@@ -1385,12 +1377,16 @@ impl Tracker {
     /// Whether root segment `i` takes its world orientation from its filter (when it has an
     /// output) rather than from its own gyro integration.
     fn root_uses_filter(&self, i: usize) -> bool {
+        self.filter_is_root_source(self.sensors[i].ever_missing_axes)
+    }
+
+    /// Whether a root whose gyro has ever missed the axes `ever_missing_axes` (bits) takes its
+    /// orientation from its filter.
+    fn filter_is_root_source(&self, ever_missing_axes: u8) -> bool {
         match self.cfg.root_source {
             RootSource::Filter => true,
             RootSource::Gyro => false,
-            RootSource::Auto => {
-                self.cfg.roots_from_filter() && self.sensors[i].ever_missing_axes == 0
-            }
+            RootSource::Auto => self.cfg.roots_from_filter() && ever_missing_axes == 0,
         }
     }
 
