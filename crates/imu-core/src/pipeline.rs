@@ -695,8 +695,6 @@ pub struct ModulePipeline {
     bias_known: bool,
     /// Time spent at rest with bias tracking since the bias became unknown, s.
     bias_learn_s: f32,
-    /// Gyro axes measured: the configuration's and the model's (derived from `config`).
-    gyr_axes: [bool; 3],
 }
 
 impl ModulePipeline {
@@ -730,10 +728,6 @@ impl ModulePipeline {
             calibrator: None,
             bias_known: false,
             bias_learn_s: 0.0,
-            gyr_axes: {
-                let m = config.gyro_model.axes_present();
-                core::array::from_fn(|i| config.gyr_axes_present[i] && m[i])
-            },
         };
         p.set_calibration(&config.calibration);
         p
@@ -913,6 +907,11 @@ impl ModulePipeline {
         Some(result)
     }
 
+    fn gyro_axes(&self) -> [bool; 3] {
+        let m = self.config.gyro_model.axes_present();
+        core::array::from_fn(|i| self.config.gyr_axes_present[i] && m[i])
+    }
+
     /// Process one raw record at unwrapped time `t_us` (µs; see [`TimeUnwrapper`]).
     pub fn process_record(
         &mut self,
@@ -958,7 +957,7 @@ impl ModulePipeline {
             mag = d.value;
             flags.insert(d.flags.0);
         }
-        let present = self.gyr_axes;
+        let present = self.gyro_axes();
         let stale = flags.contains(SampleFlags::STALE);
         if !stale {
             if let Some(last) = self.last_seq {
@@ -1051,7 +1050,7 @@ impl ModulePipeline {
 
         // Gyroscope: validity, median, bias removal. A non-finite or implausible value of an
         // axis the part has is invalid (flagged when implausible, or when the axis has had
-        // values and the rest of the sensor is there: a dropout); selects, not branches.
+        // values and the rest of the sensor is there: a dropout).
         let (gyr_valid, gyr_invalid) = valid_axes(
             gyr_in,
             gyr_present,

@@ -168,6 +168,11 @@ fn rot_matrix(q: &Quat) -> [f32; 9] {
     ]
 }
 
+/// `diag(p, p, p)`, row-major.
+const fn diag3(p: f32) -> [f32; 9] {
+    [p, 0.0, 0.0, 0.0, p, 0.0, 0.0, 0.0, p]
+}
+
 /// The largest standard deviation (rad/s) on the diagonal of a bias covariance kept in units
 /// of `BIAS_UNIT_RAD_S²`.
 #[inline]
@@ -256,7 +261,7 @@ struct OriState {
     /// Bias covariance in (0.01 °/s)², row-major.
     bias_p: [f32; 9],
     /// Standard deviation (rad/s) of the bias estimate, the largest over the axes of `bias_p`
-    /// (kept with it: every output reports it).
+    /// (every output reports it; written only with `bias_p`, by `set_bias_p`).
     bias_sigma_rad_s: f32,
     rest_gyr_lp: Lp2<3>,
     rest_acc_lp: Lp2<3>,
@@ -271,9 +276,9 @@ struct OriState {
     last_w2: f32,
     recovery_left_s: f32,
     acc_disturbed: bool,
-    /// The current correction block: sum of the accelerometer readings rotated into the 6D world frame
-    /// (m/s²), their count, the block's length (s), the sum of the squared rates ((rad/s)²) and
-    /// whether every sample of the block allowed a bias update.
+    /// The current correction block: sum of the accelerometer readings rotated into the 6D
+    /// world frame (m/s²), their count, the block's length (s), the sum of the squared rates
+    /// ((rad/s)²) and whether every sample of the block allowed a bias update.
     blk_acc_w_sum: [f32; 3],
     blk_n: u32,
     blk_dt_s: f32,
@@ -295,6 +300,12 @@ struct OriState {
 }
 
 impl OriState {
+    /// Sets the bias covariance and the standard deviation derived from it.
+    fn set_bias_p(&mut self, p: [f32; 9]) {
+        self.bias_p = p;
+        self.bias_sigma_rad_s = bias_sigma(&p);
+    }
+
     fn new(p0: f32) -> Self {
         Self {
             started: false,
@@ -309,8 +320,8 @@ impl OriState {
             gyr_ms_lp: Lp2::new(),
             bias_lp_idle: false,
             bias_rad_s: [0.0; 3],
-            bias_p: [p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0],
-            bias_sigma_rad_s: bias_sigma(&[p0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, p0]),
+            bias_p: diag3(p0),
+            bias_sigma_rad_s: bias_sigma(&diag3(p0)),
             rest_gyr_lp: Lp2::new(),
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
@@ -419,9 +430,8 @@ impl OriFilter {
     pub fn set_bias(&mut self, bias_rad_s: [f32; 3], sigma_rad_s: f32) {
         if quat::all_finite(&bias_rad_s) && sigma_rad_s.is_finite() && sigma_rad_s >= 0.0 {
             self.state.bias_rad_s = bias_rad_s;
-            let p = sq(sigma_rad_s / BIAS_UNIT_RAD_S);
-            self.state.bias_p = [p, 0.0, 0.0, 0.0, p, 0.0, 0.0, 0.0, p];
-            self.state.bias_sigma_rad_s = bias_sigma(&self.state.bias_p);
+            self.state
+                .set_bias_p(diag3(sq(sigma_rad_s / BIAS_UNIT_RAD_S)));
         }
     }
 
@@ -753,12 +763,13 @@ impl OriFilter {
 
         // Process noise: the bias may wander (covariance grows up to its initial value).
         let v = self.v_rate * dt_s;
+        let mut grown = s.bias_p;
         for i in [0, 4, 8] {
-            if s.bias_p[i] < self.p0 {
-                s.bias_p[i] += v;
+            if grown[i] < self.p0 {
+                grown[i] += v;
             }
         }
-        s.bias_sigma_rad_s = bias_sigma(&s.bias_p);
+        s.set_bias_p(grown);
         let (e, h, wdiag) = if s.at_rest && p.rest_bias_est {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;
@@ -829,8 +840,7 @@ impl OriFilter {
             nb[1].clamp(-clip, clip),
             nb[2].clamp(-clip, clip),
         ];
-        s.bias_p = np;
-        s.bias_sigma_rad_s = bias_sigma(&np);
+        s.set_bias_p(np);
         true
     }
 
