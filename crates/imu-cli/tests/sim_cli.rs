@@ -278,3 +278,50 @@ fn chain32_simulates_at_1_khz_and_a_short_piece_replays() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn lone_two_axis_modules_report_their_gravity_corrected_filter() {
+    // The thesis modules' LPR503AL has no z gyro. Replayed without a chain, each module is a
+    // lone root: its `quat` is its orientation filter's (the missing z is a property of the
+    // part, not a dropout), so the inclination follows gravity instead of drifting with the
+    // integrated 2-axis gyro (measured on this recording before the change: 16.1° and 12.4°
+    // inclination RMSE; after: 7.4° and 0.6°, the rest being the simulated accelerometer
+    // errors), and no sample is flagged invalid.
+    let dir = tmp("two-axis-lone");
+    let (csv, est) = (dir.join("e1.csv"), dir.join("est.csv"));
+    common::simulate("fanuc-exp1", 8.0, &csv);
+    let stdout = common::replay_to(&csv, &est, &[]);
+    for sensor in ["s2", "s3"] {
+        let rmse: f64 = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("{sensor} inclination")))
+            .and_then(|l| l.split_whitespace().last())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {sensor} inclination row in:\n{stdout}"));
+        assert!(rmse < 10.0, "{sensor} inclination RMSE {rmse}°:\n{stdout}");
+    }
+    let rows = common::lines(&est);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for sensor in ["s2", "s3"] {
+        let flags = col(&format!("{sensor}.flags"));
+        let (q, q6) = (
+            col(&format!("{sensor}.quat_w")),
+            col(&format!("{sensor}.quat6d_w")),
+        );
+        for row in &rows[1..] {
+            let v: Vec<&str> = row.split(',').collect();
+            let f: u16 = v[flags].parse().unwrap();
+            assert_eq!(
+                f & imu_core::SampleFlags::INVALID_VALUE,
+                0,
+                "{sensor}: {row}"
+            );
+            for k in 0..4 {
+                let (a, b): (f32, f32) = (v[q + k].parse().unwrap(), v[q6 + k].parse().unwrap());
+                let same = (a - b).abs() < 1e-6 || (a.is_nan() && b.is_nan());
+                assert!(same, "{sensor}: quat is the filter's: {row}");
+            }
+        }
+    }
+}

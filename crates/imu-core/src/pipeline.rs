@@ -907,7 +907,11 @@ impl ModulePipeline {
         Some(result)
     }
 
-    fn gyro_axes(&self) -> [bool; 3] {
+    /// The gyro axes [`process_record`](Self::process_record) delivers, `[x, y, z]`: those of
+    /// the sensor model that [`PipelineConfig::gyr_axes_present`] keeps (an absent axis is
+    /// always `NAN`). SI samples ([`process_sample`](Self::process_sample)) have the axes of
+    /// [`PipelineConfig::gyr_axes_present`].
+    pub fn record_gyro_axes(&self) -> [bool; 3] {
         let m = self.config.gyro_model.axes_present();
         core::array::from_fn(|i| self.config.gyr_axes_present[i] && m[i])
     }
@@ -957,7 +961,7 @@ impl ModulePipeline {
             mag = d.value;
             flags.insert(d.flags.0);
         }
-        let present = self.gyro_axes();
+        let present = self.record_gyro_axes();
         let stale = flags.contains(SampleFlags::STALE);
         if !stale {
             if let Some(last) = self.last_seq {

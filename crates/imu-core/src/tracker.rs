@@ -194,11 +194,26 @@ pub enum StartPose {
     },
 }
 
+/// Bits of the axes absent from `present` (bit i = axis i).
+fn absent_bits(present: [bool; 3]) -> u8 {
+    (0..3)
+        .filter(|&k| !present[k])
+        .fold(0, |bits, k| bits | (1 << k))
+}
+
 /// Where a root segment's world orientation comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RootSource {
-    /// [`RootSource::Gyro`] when the default method is `thesis` or the root's gyro lacks an axis
-    /// (the filter needs three), else [`RootSource::Filter`].
+    /// [`RootSource::Gyro`] when the default method is `thesis`, when the root's gyro has lost
+    /// an axis it has (a dropout: the filter then integrates less than the gyro gives), or when
+    /// its part lacks an axis ([`Tracker::set_gyro_axes`]) and the root carries joints or a
+    /// rigid group; else [`RootSource::Filter`]. A lone sensor with a 2-axis gyro thus reports
+    /// its filter's orientation, which ignores the absent axis as the integration does and
+    /// corrects the inclination from gravity besides. A chain's root keeps its integration:
+    /// without the bias estimate in motion (which needs three axes) the filter's
+    /// gravity-corrected inclination was the worse reference for the joints upstream of the
+    /// first sensor on the simulated FANUC runs (`imu-cli eval`, e.g. exp. 4 joint 3 RMSE
+    /// 0.05° → 1.0°).
     #[default]
     Auto,
     /// The thesis: gyro integration from the start pose (the base frame is fixed).
@@ -499,6 +514,8 @@ struct SensorState {
     missing_axes: u8,
     /// Bits of every axis ever missing (a 2-axis gyro).
     ever_missing_axes: u8,
+    /// Bits of the axes the sensor's gyro does not have ([`Tracker::set_gyro_axes`]).
+    absent_axes: u8,
     started: bool,
     yaw_assumed: bool,
     /// Gravity start timed out (started from a reading that failed the gate).
@@ -670,6 +687,7 @@ impl Tracker {
             raw_missing: 0,
             missing_axes: 0,
             ever_missing_axes: 0,
+            absent_axes: absent_bits(cfg.filter.gyr_axes_present),
             started: false,
             yaw_assumed: false,
             start_ungated: false,
@@ -870,7 +888,7 @@ impl Tracker {
             && self.chain.parent_joint(sensor).is_none()
             && self.sensors[sensor].filtered
             // (`ever_missing_axes` as it will be after this sample.)
-            && self.filter_is_root_source(self.sensors[sensor].ever_missing_axes | missing);
+            && self.filter_is_root_source(sensor, missing);
         let state = &mut self.sensors[sensor];
         if state.filtered {
             let out = state.ori.get_or_insert(OriOutput::EMPTY);
@@ -1377,16 +1395,22 @@ impl Tracker {
     /// Whether root segment `i` takes its world orientation from its filter (when it has an
     /// output) rather than from its own gyro integration.
     fn root_uses_filter(&self, i: usize) -> bool {
-        self.filter_is_root_source(self.sensors[i].ever_missing_axes)
+        self.filter_is_root_source(i, 0)
     }
 
-    /// Whether a root whose gyro has ever missed the axes `ever_missing_axes` (bits) takes its
-    /// orientation from its filter.
-    fn filter_is_root_source(&self, ever_missing_axes: u8) -> bool {
+    /// Whether root `i` takes its orientation from its filter once its gyro has also missed
+    /// the axes `missing` (bits; the current sample's).
+    fn filter_is_root_source(&self, i: usize, missing: u8) -> bool {
         match self.cfg.root_source {
             RootSource::Filter => true,
             RootSource::Gyro => false,
-            RootSource::Auto => self.cfg.roots_from_filter() && ever_missing_axes == 0,
+            RootSource::Auto => {
+                let s = &self.sensors[i];
+                let dropped = (s.ever_missing_axes | missing) & !s.absent_axes;
+                self.cfg.roots_from_filter()
+                    && dropped == 0
+                    && (s.absent_axes == 0 || (self.rigid[i] == 0 && self.child_joints[i] == 0))
+            }
         }
     }
 
@@ -1608,6 +1632,25 @@ impl Tracker {
             }
         };
         self.sensors[sensor].correction = m;
+        Ok(())
+    }
+
+    /// Declares which gyro axes sensor `sensor` has, `[x, y, z]` (default all three; the thesis
+    /// module's LPR503AL has no z). Its orientation filter then treats an absent axis as
+    /// [`OriParams::gyr_axes_present`] describes (no dropout, rate and bias 0), and a root with
+    /// such a part can take its orientation from the filter ([`RootSource::Auto`]). Methods that
+    /// need a full 3-D orientation on both sides of a joint still need three axes. Rebuilds the
+    /// sensor's filter: declare the axes before its first sample.
+    pub fn set_gyro_axes(&mut self, sensor: usize, present: [bool; 3]) -> Result<(), TrackerError> {
+        self.check_sensor(sensor)?;
+        let params = OriParams {
+            gyr_axes_present: present,
+            ..self.cfg.filter
+        };
+        let s = &mut self.sensors[sensor];
+        s.absent_axes = absent_bits(present);
+        s.filter = OriFilter::new(params);
+        s.ori = None;
         Ok(())
     }
 

@@ -424,6 +424,59 @@ fn lone_root_losing_a_gyro_axis_continues_from_its_filter() {
 }
 
 #[test]
+fn lone_root_with_a_declared_two_axis_gyro_takes_the_filter() {
+    // A 2-axis gyro (no z, like the thesis module's) whose x reads 0.02 rad/s too high, turning
+    // about x for 10 s. Declared with set_gyro_axes, the root's orientation is its filter's:
+    // gravity corrects the inclination the bias tilts, and no sample is flagged. Undeclared,
+    // the missing z is a dropout and the root integrates its gyro, bias and all.
+    let run = |declare: bool| {
+        let chain = ChainSpec::independent(&["imu"]).unwrap();
+        let mut tr = Tracker::new(&chain, &TrackerConfig::default()).unwrap();
+        if declare {
+            tr.set_gyro_axes(0, [true, true, false]).unwrap();
+        }
+        let w_x = 0.3f32;
+        let mut q_true = UnitQuaternion::<f64>::identity();
+        let mut invalid = 0;
+        let mut err = 0.0;
+        for k in 0..10_000u64 {
+            if k > 0 {
+                q_true *=
+                    UnitQuaternion::from_scaled_axis(Vector3::new(f64::from(w_x) * 1e-3, 0.0, 0.0));
+            }
+            let f = q_true.inverse_transform_vector(&Vector3::new(0.0, 0.0, G));
+            let mut s = ImuSample::empty(1_000 + k * 1_000);
+            s.gyr_rad_s = [w_x + 0.02, 0.0, f32::NAN];
+            s.acc_m_s2 = [f.x as f32, f.y as f32, f.z as f32];
+            let flags = tr.update(0, &s).unwrap();
+            invalid += usize::from(flags.contains(SampleFlags::INVALID_VALUE));
+            let e = tr.sensor_quat(0).unwrap();
+            let e = to_f64(&UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                e[0], e[1], e[2], e[3],
+            )));
+            err = q_true.angle_to(&e);
+        }
+        let from_filter = tr.sensor_quat(0) == tr.filter_output(0).map(|o| o.quat);
+        (err, invalid, from_filter)
+    };
+    let (err, invalid, from_filter) = run(true);
+    assert!(
+        from_filter,
+        "declared: the root reports its filter's orientation"
+    );
+    assert_eq!(invalid, 0, "declared: an absent axis is not flagged");
+    // (The filter lags a constant bias by about bias × tau_acc_s = 0.06 rad: the bias estimate
+    // in motion needs three axes.)
+    assert!(err < 0.08, "declared: {err} rad off after 10 s");
+    let (err, invalid, from_filter) = run(false);
+    assert!(!from_filter && invalid == 10_000);
+    assert!(
+        err > 0.18,
+        "undeclared: the gyro integration drifts ({err} rad)"
+    );
+}
+
+#[test]
 fn thesis_single_axis_correction_restores_a_coupled_gyro() {
     use imu_core::calib::single_axis::PeakIntegrator;
     // The child's gyro has a symmetric x/y cross-coupling of 2° and a 0.98 scale — the

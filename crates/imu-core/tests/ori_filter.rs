@@ -444,3 +444,84 @@ fn block_correction_schedule_matches_per_sample_correction_at_1khz() {
         );
     }
 }
+
+/// Removes the z axis from every gyro reading (the thesis module's 2-axis LPR503AL).
+fn without_gyro_z(steps: &mut [Step]) {
+    for st in steps {
+        st.sample.gyr_rad_s[2] = f32::NAN;
+    }
+}
+
+#[test]
+fn a_declared_absent_gyro_axis_is_no_dropout() {
+    // A 2-axis gyro at rest with a bias on x and y: declared, its missing z is neither flagged
+    // nor blocks rest detection and the rest bias estimate; the z bias stays exactly zero.
+    let bias = [0.012, -0.02, 0.016];
+    let sim = Sim {
+        gyr_bias: bias,
+        with_mag: false,
+        ..Sim::default()
+    };
+    let mut steps = simulate(&sim, 20.0, none, none, none);
+    without_gyro_z(&mut steps);
+    let two_axis = OriParams {
+        gyr_axes_present: [true, true, false],
+        ..OriParams::default()
+    };
+    let outs = run(two_axis, &steps);
+    assert!(
+        outs.iter()
+            .all(|o| !o.flags.contains(SampleFlags::INVALID_VALUE)),
+        "an absent axis was flagged invalid"
+    );
+    let last = outs.last().unwrap();
+    assert!(last.at_rest && last.flags.contains(SampleFlags::AT_REST));
+    for k in 0..2 {
+        let err = (last.bias_rad_s[k] as f64 - bias[k]).abs().to_degrees();
+        assert!(err < 0.02, "axis {k}: bias error {err} °/s");
+    }
+    assert_eq!(last.bias_rad_s[2], 0.0, "the absent axis has no bias");
+    assert!(last.bias_sigma_rad_s.is_finite() && last.bias_sigma_rad_s > 0.0);
+    // Undeclared, the same readings are a permanent dropout: flagged, never at rest.
+    let undeclared = run(OriParams::default(), &steps);
+    let last = undeclared.last().unwrap();
+    assert!(last.flags.contains(SampleFlags::INVALID_VALUE) && !last.at_rest);
+}
+
+#[test]
+fn a_two_axis_gyro_keeps_the_inclination_in_motion() {
+    // Rotation about the two measured axes only, with a gyro bias the rest phase at the start
+    // estimates: the inclination stays right, no sample is flagged, and the bias estimate in
+    // motion (which needs three axes) does not move the z bias off zero.
+    let bias = [0.012, -0.02, 0.0];
+    let sim = Sim {
+        gyr_bias: bias,
+        with_mag: false,
+        seed: 3,
+        ..Sim::default()
+    };
+    let motion = |t: f64| {
+        if t < 10.0 {
+            [0.0; 3]
+        } else {
+            [0.5 * (0.7 * t).sin(), 0.4 * (0.5 * t + 1.0).cos(), 0.0]
+        }
+    };
+    let mut steps = simulate(&sim, 70.0, motion, none, none);
+    without_gyro_z(&mut steps);
+    let outs = run(
+        OriParams {
+            gyr_axes_present: [true, true, false],
+            ..OriParams::default()
+        },
+        &steps,
+    );
+    assert!(
+        outs.iter()
+            .all(|o| !o.flags.contains(SampleFlags::INVALID_VALUE))
+    );
+    assert!(outs.iter().all(|o| o.bias_rad_s[2] == 0.0));
+    let incl = incl_errors(&steps, &outs);
+    let worst = max_over(&steps, &incl, 10.0, 70.0);
+    assert!(worst < 1.0, "inclination error in motion {worst}°");
+}

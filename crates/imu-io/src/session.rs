@@ -817,6 +817,16 @@ impl Session {
         }
         for (seg, &sensor) in self.segment_sensor.iter().enumerate() {
             self.sensors[sensor].tracker_index = Some(seg);
+            // A part's absent gyro axis (the LPR503AL's z) is no dropout for its filter.
+            let st = &self.sensors[sensor];
+            let axes = match st.module {
+                Some(_) => st.pipeline.record_gyro_axes(),
+                None => st.pipeline_cfg.gyr_axes_present,
+            };
+            tracker.set_gyro_axes(seg, axes).map_err(|e| Error::Core {
+                origin: self.chain.path.display().to_string(),
+                message: e.to_string(),
+            })?;
         }
         self.tracker = Some(tracker);
         self.setup_axes()?;

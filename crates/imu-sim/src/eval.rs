@@ -578,6 +578,13 @@ pub fn evaluate_configured(
     }
     for (i, corr) in corrections.into_iter().enumerate() {
         if let Some(seg) = scenario.segments.iter().position(|s| s.sensor == i) {
+            // As a session does: the part's absent gyro axes are no dropouts.
+            tracker
+                .set_gyro_axes(seg, pipes[i].record_gyro_axes())
+                .map_err(|e| EvalError::Tracker {
+                    scenario: scenario.name.clone(),
+                    message: e.to_string(),
+                })?;
             tracker
                 .set_gyro_correction(seg, corr)
                 .map_err(|e| EvalError::Tracker {

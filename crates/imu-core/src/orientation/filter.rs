@@ -90,7 +90,7 @@ impl<const N: usize> Lp2<N> {
     }
 
     /// Feeds `u` after a step of `dt_s` with time constant `tau_s`; returns the filtered value.
-    #[inline]
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     fn update(&mut self, u: &[f32; N], dt_s: f32, tau_s: f32) -> [f32; N] {
         if !(tau_s > 0.0 && tau_s.is_finite()) {
             // No (or an invalid) time constant: no filtering.
@@ -131,7 +131,10 @@ impl<const N: usize> Lp2<N> {
             self.v = [0.0; N];
             return self.x;
         }
-        for _ in 0..steps as u32 {
+        // (One sub-step is the regular case: the loop below with its count conversion costs
+        // more than the step itself.)
+        let n = if steps == 1.0 { 1 } else { steps as u32 };
+        for _ in 0..n {
             for ((x, v), ui) in self.x.iter_mut().zip(self.v.iter_mut()).zip(u) {
                 *v += a * (ui - *x) - b * *v;
                 *x += h * *v;
@@ -168,9 +171,15 @@ fn rot_matrix(q: &Quat) -> [f32; 9] {
     ]
 }
 
-/// `diag(p, p, p)`, row-major.
-const fn diag3(p: f32) -> [f32; 9] {
-    [p, 0.0, 0.0, 0.0, p, 0.0, 0.0, 0.0, p]
+/// `diag(p, p, p)` (row-major) with the rows and columns of absent gyro axes zero (their bias is known to be
+/// zero: a Kalman gain row of zero then never moves it).
+const fn diag3_present(p: f32, present: [bool; 3]) -> [f32; 9] {
+    let d = [
+        if present[0] { p } else { 0.0 },
+        if present[1] { p } else { 0.0 },
+        if present[2] { p } else { 0.0 },
+    ];
+    [d[0], 0.0, 0.0, 0.0, d[1], 0.0, 0.0, 0.0, d[2]]
 }
 
 /// The largest standard deviation (rad/s) on the diagonal of a bias covariance kept in units
@@ -306,7 +315,8 @@ impl OriState {
         self.bias_sigma_rad_s = bias_sigma(&p);
     }
 
-    fn new(p0: f32) -> Self {
+    fn new(p0: f32, gyr_axes_present: [bool; 3]) -> Self {
+        let bias_p = diag3_present(p0, gyr_axes_present);
         Self {
             started: false,
             last_t_us: 0,
@@ -320,8 +330,8 @@ impl OriState {
             gyr_ms_lp: Lp2::new(),
             bias_lp_idle: false,
             bias_rad_s: [0.0; 3],
-            bias_p: diag3(p0),
-            bias_sigma_rad_s: bias_sigma(&diag3(p0)),
+            bias_p,
+            bias_sigma_rad_s: bias_sigma(&bias_p),
             rest_gyr_lp: Lp2::new(),
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
@@ -395,7 +405,7 @@ impl OriFilter {
             params,
             p0,
             v_rate,
-            state: OriState::new(p0),
+            state: OriState::new(p0, params.gyr_axes_present),
         }
     }
 
@@ -406,7 +416,7 @@ impl OriFilter {
 
     /// Forgets everything (orientation, bias, rest, magnetic reference).
     pub fn reset(&mut self) {
-        self.state = OriState::new(self.p0);
+        self.state = OriState::new(self.p0, self.params.gyr_axes_present);
     }
 
     /// Current heading-free (6D) orientation sensor → world, `[w, x, y, z]`.
@@ -426,12 +436,15 @@ impl OriFilter {
     }
 
     /// Sets the bias estimate (rad/s, sensor frame), e.g. from a calibration, with standard
-    /// deviation `sigma_rad_s`.
+    /// deviation `sigma_rad_s`. Absent gyro axes ([`OriParams::gyr_axes_present`]) keep a zero
+    /// bias.
     pub fn set_bias(&mut self, bias_rad_s: [f32; 3], sigma_rad_s: f32) {
         if quat::all_finite(&bias_rad_s) && sigma_rad_s.is_finite() && sigma_rad_s >= 0.0 {
-            self.state.bias_rad_s = bias_rad_s;
+            let present = self.params.gyr_axes_present;
+            self.state.bias_rad_s =
+                core::array::from_fn(|i| if present[i] { bias_rad_s[i] } else { 0.0 });
             self.state
-                .set_bias_p(diag3(sq(sigma_rad_s / BIAS_UNIT_RAD_S)));
+                .set_bias_p(diag3_present(sq(sigma_rad_s / BIAS_UNIT_RAD_S), present));
         }
     }
 
@@ -471,10 +484,17 @@ impl OriFilter {
             gap = true;
         }
 
-        // Gyro.
+        // Gyro (an absent axis is neither read nor missing: its rate and bias stay 0).
         let gyr = &sample.gyr_rad_s;
-        let gyr_axes_ok = [gyr[0].is_finite(), gyr[1].is_finite(), gyr[2].is_finite()];
-        let gyr_all = gyr_axes_ok[0] && gyr_axes_ok[1] && gyr_axes_ok[2];
+        let present = p.gyr_axes_present;
+        let gyr_axes_ok = [
+            present[0] && gyr[0].is_finite(),
+            present[1] && gyr[1].is_finite(),
+            present[2] && gyr[2].is_finite(),
+        ];
+        let gyr_all = (gyr_axes_ok[0] || !present[0])
+            && (gyr_axes_ok[1] || !present[1])
+            && (gyr_axes_ok[2] || !present[2]);
         if !gyr_all {
             flags.insert(SampleFlags::INVALID_VALUE);
         }
@@ -555,7 +575,13 @@ impl OriFilter {
 
         // Rest detection (needs a clean gyro and accelerometer).
         if dt_s > 0.0 && gyr_usable && acc_ok {
-            self.rest_step(gyr, acc, dt_s);
+            // (Every present axis is finite here; an absent one rests at 0.)
+            let g = [
+                if present[0] { gyr[0] } else { 0.0 },
+                if present[1] { gyr[1] } else { 0.0 },
+                if present[2] { gyr[2] } else { 0.0 },
+            ];
+            self.rest_step(&g, acc, dt_s);
         } else if dt_s > 0.0 && (!gyr_usable || !acc_ok) {
             self.state.rest_t_s = 0.0;
             self.state.at_rest = false;
@@ -745,27 +771,36 @@ impl OriFilter {
         s.q_acc = quat::normalize(&quat::mul(&corr, &s.q_acc));
         s.q6 = quat::normalize(&quat::mul(&corr, &s.q6));
 
-        if !(p.motion_bias_est || p.rest_bias_est) || s.bias_lp_idle {
+        // The motion bias estimate needs every gyro axis (see `OriParams::gyr_axes_present`).
+        let present = p.gyr_axes_present;
+        let motion_bias_est = p.motion_bias_est && present == [true; 3];
+        if !(motion_bias_est || p.rest_bias_est) || s.bias_lp_idle {
             return false;
         }
-        let r = rot_matrix(&s.q6);
         let b = s.bias_rad_s;
-        let rb = [
-            r[0] * b[0] + r[1] * b[1] + r[2] * b[2],
-            r[3] * b[0] + r[4] * b[1] + r[5] * b[2],
-        ];
-        let r_lp = s.r_lp.update(&r, dt_s, tau);
-        let [w2_lp] = s.gyr_ms_lp.update(&[w2], dt_s, tau);
-        let rb_lp = s.rb_lp.update(&rb, dt_s, tau);
+        let (r_lp, w2_lp, rb_lp) = if motion_bias_est {
+            let r = rot_matrix(&s.q6);
+            let rb = [
+                r[0] * b[0] + r[1] * b[1] + r[2] * b[2],
+                r[3] * b[0] + r[4] * b[1] + r[5] * b[2],
+            ];
+            let r_lp = s.r_lp.update(&r, dt_s, tau);
+            let [w2_lp] = s.gyr_ms_lp.update(&[w2], dt_s, tau);
+            let rb_lp = s.rb_lp.update(&rb, dt_s, tau);
+            (r_lp, w2_lp, rb_lp)
+        } else {
+            ([0.0; 9], 0.0, [0.0; 2])
+        };
         if !bias_ok {
             return false;
         }
 
-        // Process noise: the bias may wander (covariance grows up to its initial value).
+        // Process noise: the bias may wander (covariance grows up to its initial value; an
+        // absent axis's bias stays known).
         let v = self.v_rate * dt_s;
         let mut grown = s.bias_p;
-        for i in [0, 4, 8] {
-            if grown[i] < self.p0 {
+        for (k, i) in [0, 4, 8].into_iter().enumerate() {
+            if present[k] && grown[i] < self.p0 {
                 grown[i] += v;
             }
         }
@@ -779,7 +814,7 @@ impl OriFilter {
                 [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
                 [wr, wr, wr],
             )
-        } else if p.motion_bias_est && !s.at_rest {
+        } else if motion_bias_est && !s.at_rest {
             let pm = sq(p.bias_sigma_motion_rad_s / BIAS_UNIT_RAD_S);
             // Scale-factor and misalignment errors look like a rate-proportional bias: inflate
             // the measurement noise by (σ_motion² + (s·|ω|)²) / σ_motion².

@@ -96,6 +96,13 @@ pub struct OriParams {
     /// per-sample correction; at or below 200 Hz every sample is its own block. `0` corrects at
     /// every sample (the plain VQF schedule).
     pub correction_period_s: f32,
+    /// Which gyro axes the sensor has, `[x, y, z]` (default all three). An absent axis — the z
+    /// of the thesis module's 2-axis LPR503AL — is not a dropout: its reading is ignored and
+    /// never flagged, it contributes no rotation and its bias is held at zero. Rest detection
+    /// and the rest bias estimate use the present axes. The bias estimate in motion needs all
+    /// three (an unmeasured rotation tilts the estimate too, so the inclination corrections are
+    /// then no bias measurement) and is off otherwise.
+    pub gyr_axes_present: [bool; 3],
 }
 
 impl Default for OriParams {
@@ -134,6 +141,7 @@ impl Default for OriParams {
             acc_range_m_s2: f32::INFINITY,
             recovery_s: 1.0,
             correction_period_s: 0.005,
+            gyr_axes_present: [true; 3],
         }
     }
 }
