@@ -325,3 +325,56 @@ fn lone_two_axis_modules_report_their_gravity_corrected_filter() {
         }
     }
 }
+
+/// The `rmse_deg` of every row of a replay's error table, by quantity (`"h2 angle"`).
+fn error_rows(stdout: &str) -> Vec<(String, f64)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            match f.as_slice() {
+                [name, what, _, rmse] => Some((format!("{name} {what}"), rmse.parse().ok()?)),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn replayed_chains_start_from_their_rest_and_track_their_joints() {
+    // What a user gets from `imu-cli replay --chain` on a recording that starts at rest with
+    // the gyro biases unknown (no calibration file): the bias is the mean of the start rest,
+    // and what was integrated before the rest was recognised is dropped. Measured (seed 1):
+    // fanuc-exp4 (thesis modules, 2-axis gyros) j5 0.17°, inclinations 0.31° / 0.65°, where
+    // the release before gave 0.97° and 11.2° / 11.8°; chain5 (3-axis) hinges 0.5–1.3°,
+    // inclinations 0.2–1.9°, before 3.2–7.3° and up to 12.9°.
+    let dir = tmp("chain-accuracy");
+    for (scenario, joint_max, incl_max) in [("fanuc-exp4", 0.5, 1.5), ("chain5", 2.0, 3.0)] {
+        let csv = dir.join(format!("{scenario}.csv"));
+        let est = dir.join(format!("{scenario}-est.csv"));
+        let chain = dir.join(format!("{scenario}.chain.toml"));
+        ok(&[
+            "simulate",
+            "--scenario",
+            scenario,
+            "--out",
+            csv.to_str().unwrap(),
+            "--chain-out",
+            chain.to_str().unwrap(),
+        ]);
+        let stdout = common::replay_to(&csv, &est, &["--chain", chain.to_str().unwrap()]);
+        let rows = error_rows(&stdout);
+        let joints: Vec<_> = rows.iter().filter(|(q, _)| q.ends_with(" angle")).collect();
+        let incl: Vec<_> = rows
+            .iter()
+            .filter(|(q, _)| q.ends_with(" inclination"))
+            .collect();
+        assert!(!joints.is_empty() && !incl.is_empty(), "{stdout}");
+        for (q, rmse) in joints {
+            assert!(*rmse < joint_max, "{scenario}: {q} RMSE {rmse}°\n{stdout}");
+        }
+        for (q, rmse) in incl {
+            assert!(*rmse < incl_max, "{scenario}: {q} RMSE {rmse}°\n{stdout}");
+        }
+    }
+}

@@ -140,7 +140,9 @@ pub enum BiasTracking {
     Off,
     /// While at rest, low-pass the (median-filtered) rate toward the bias:
     /// `b += (1 − e^{−Δt/τ})·(m − b)`. The residual of a bias step decays as `e^{−t/τ}`
-    /// over the time `t` spent at rest: below 5 % after `3τ`, below 1 % after `4.6τ`.
+    /// over the time `t` spent at rest: below 5 % after `3τ`, below 1 % after `4.6τ`. An
+    /// unknown bias (no calibration) starts as the running mean of the first `τ` of rest
+    /// instead, so a short start rest already gives the whole bias, to within the noise.
     LowPass {
         /// Time constant, s.
         tau_s: f32,
@@ -1144,7 +1146,14 @@ impl ModulePipeline {
             BiasTracking::Off => {}
             BiasTracking::LowPass { tau_s } => {
                 if learn && dt_s > 0.0 && tau_s > 0.0 {
-                    let alpha = self.bias_alpha.get(dt_s, tau_s);
+                    // Until the bias is known, and for the first τ of rest, the running mean of
+                    // the rest readings (a low-pass from the unknown start would carry most of
+                    // the bias for seconds: after a 2 s start rest still 2/3 of it at τ = 5 s).
+                    let alpha = if !self.bias_known && self.bias_learn_s < tau_s {
+                        dt_s / (self.bias_learn_s + dt_s)
+                    } else {
+                        self.bias_alpha.get(dt_s, tau_s)
+                    };
                     let mut updated = false;
                     for i in 0..3 {
                         if gyr_med[i].is_finite() {

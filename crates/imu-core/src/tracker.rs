@@ -253,6 +253,16 @@ pub struct TrackerConfig {
     /// heading-offset standard deviation is below this (rad): converged, axis not near vertical.
     /// Default 2°.
     pub fusion_max_sigma_rad: f32,
+    /// Gravity start: a sensor whose first sample flagged [`SampleFlags::AT_REST`] (by the
+    /// pipeline's rest detector, after `min_duration_s` of stillness) comes within this long
+    /// (s) of its first sample has lain still since it started; it is started again from
+    /// gravity at that sample, and every joint to a sensor that has not moved since its own
+    /// start takes its start relation again. What the gyro integrated before the rest was
+    /// recognised — mostly the bias, not yet learned — is dropped instead of carried into
+    /// every later orientation and angle. Once only: a rest's later samples are integrated
+    /// (a slow start of a motion can look like rest for a while). Should exceed the rest
+    /// detector's `min_duration_s` (1.5 s by default); `0` turns it off. Default 2 s.
+    pub settle_window_s: f32,
 }
 
 impl Default for TrackerConfig {
@@ -270,6 +280,7 @@ impl Default for TrackerConfig {
             start_timeout_s: 1.0,
             fusion_tau_s: 10.0,
             fusion_max_sigma_rad: 2.0_f32.to_radians(),
+            settle_window_s: 2.0,
         }
     }
 }
@@ -533,6 +544,20 @@ struct SensorState {
     /// `own` has not been integrated since the sensor started: nothing read it (a lone root
     /// on its filter); it is re-seeded from the filter the moment something needs it.
     own_stale: bool,
+    /// Gravity start: where the sensor is in the rest it started in
+    /// ([`TrackerConfig::settle_window_s`]).
+    settle: Settle,
+}
+
+/// [`TrackerConfig::settle_window_s`]: a sensor's progress through the rest it started in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Settle {
+    /// Within the window, no sample flagged at rest yet.
+    Pending,
+    /// Started again at its first sample flagged at rest, and at rest ever since.
+    Resting,
+    /// Moved, or the window passed without rest (or no gravity start).
+    Done,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -665,6 +690,11 @@ impl Tracker {
                 field: "fusion_tau_s",
             });
         }
+        if !(cfg.settle_window_s.is_finite() && cfg.settle_window_s >= 0.0) {
+            return Err(ChainError::InvalidConfig {
+                field: "settle_window_s",
+            });
+        }
         if cfg.fusion_max_sigma_rad.is_nan() || cfg.fusion_max_sigma_rad <= 0.0 {
             return Err(ChainError::InvalidConfig {
                 field: "fusion_max_sigma_rad",
@@ -698,6 +728,7 @@ impl Tracker {
             filter: OriFilter::new(cfg.filter),
             ori: None,
             own_stale: false,
+            settle: Settle::Pending,
         };
         let x = Vector3::x();
         let mut joints = [JointState {
@@ -890,6 +921,28 @@ impl Tracker {
             // (`ever_missing_axes` as it will be after this sample.)
             && self.filter_is_root_source(sensor, missing);
         let state = &mut self.sensors[sensor];
+        // The rest it started in recognised: start again from gravity (`settle_window_s`).
+        let mut resettled = false;
+        let at_rest = sample.flags.contains(SampleFlags::AT_REST);
+        state.settle = match state.settle {
+            Settle::Pending
+                if !matches!(cfg.start, StartPose::Gravity { .. })
+                    || state
+                        .first_t_us
+                        .is_some_and(|f| (sample.t_us - f) as f32 * 1e-6 > cfg.settle_window_s) =>
+            {
+                Settle::Done
+            }
+            Settle::Pending if at_rest => {
+                if state.started {
+                    state.started = false;
+                    resettled = true;
+                }
+                Settle::Resting
+            }
+            Settle::Resting if !at_rest => Settle::Done,
+            other => other,
+        };
         if state.filtered {
             let out = state.ori.get_or_insert(OriOutput::EMPTY);
             state.filter.update_into(sample, out);
@@ -987,7 +1040,46 @@ impl Tracker {
                 self.step_filtered(j, sample.t_us);
             }
         }
+        if resettled {
+            self.resettle_joints(sensor);
+        }
         Ok(flags)
+    }
+
+    /// Sensor `sensor` was started again in its start rest: every ready joint between it and
+    /// a sensor that has not moved since its start takes its start relation again, from the
+    /// two levelled orientations (as [`try_make_ready`](Self::try_make_ready) derived it).
+    fn resettle_joints(&mut self, sensor: usize) {
+        let mut bits = self.child_joints[sensor];
+        if let Some(j) = self.chain.parent_joint(sensor) {
+            bits |= 1 << j;
+        }
+        while bits != 0 {
+            let j = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let joint = &self.chain.joints()[j];
+            let (p, c) = (joint.parent, joint.child);
+            let (sp, sc) = (&self.sensors[p], &self.sensors[c]);
+            if !self.joints[j].ready
+                || self.joints[j].declared
+                || !(sp.started && sc.started)
+                || sp.settle == Settle::Done
+                || sc.settle == Settle::Done
+            {
+                continue;
+            }
+            let q_pc = sp.own.q_pc.inverse() * sc.own.q_pc;
+            let up_child = sc.own.q_pc.inverse_transform_vector(&Vector3::z());
+            self.set_relation(j, q_pc, 0.0);
+            self.align_zero_with_gravity(j, &q_pc, &up_child);
+            if self.joints[j].active.uses_filters() {
+                self.build_estimator(j);
+            }
+            let (w_c, w_p) = (self.sensors[c].w_seg, self.sensors[p].w_seg);
+            let st = &mut self.joints[j];
+            st.planar.restart(&w_c, &w_p);
+            st.spatial.restart(&w_c, &w_p);
+        }
     }
 
     /// The body rate (segment frame) of a rigid group at `t_us` by least squares over every

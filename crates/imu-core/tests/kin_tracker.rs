@@ -178,6 +178,67 @@ fn gravity_start_derives_the_relative_start_rotation() {
 }
 
 #[test]
+fn the_start_rest_recognised_drops_what_the_unlearnt_bias_integrated() {
+    // Two sensors joined by a hinge about x lie still for 3 s, then the joint turns by 0.5 rad.
+    // Until the rest detector recognises the rest (1.5 s, flag AT_REST) the child's gyro still
+    // carries its bias, 0.03 rad/s about x; from then on the bias is learnt (rates 0). The
+    // re-start at the first AT_REST sample drops the 0.045 rad integrated before; with it
+    // switched off (settle_window_s = 0) that error stays in the child's orientation and in the
+    // joint angle.
+    let chain = {
+        let mut b = ChainBuilder::new();
+        b.add_segment(&SegmentDef::new("a", "sa")).unwrap();
+        b.add_segment(&SegmentDef::new("b", "sb")).unwrap();
+        b.add_joint(&JointDef::new(
+            "ab",
+            "a",
+            "b",
+            JointKind::Hinge {
+                axis: Some([1.0, 0.0, 0.0]),
+            },
+        ))
+        .unwrap();
+        b.build().unwrap()
+    };
+    let run = |settle_window_s: f32| {
+        let cfg = TrackerConfig {
+            settle_window_s,
+            ..TrackerConfig::default()
+        };
+        let mut tr = Tracker::new(&chain, &cfg).unwrap();
+        let mut angle = 0.0f64;
+        for k in 0..5000u64 {
+            let t_s = k as f64 * 1e-3;
+            let rate = if (3.0..4.0).contains(&t_s) { 0.5 } else { 0.0 };
+            let mut s = ImuSample::empty(1_000 + k * 1_000);
+            s.acc_m_s2 = [0.0, 0.0, G as f32];
+            if (1.5..3.0).contains(&t_s) {
+                s.flags = SampleFlags(SampleFlags::AT_REST);
+            }
+            tr.update(0, &s).unwrap();
+            // The child turns about x with the joint; gravity seen from it turns too.
+            let (sn, cs) = angle.sin_cos();
+            s.acc_m_s2 = [0.0, (G * sn) as f32, (G * cs) as f32];
+            let bias = if t_s < 1.5 { 0.03 } else { 0.0 };
+            s.gyr_rad_s = [(rate + bias) as f32, 0.0, 0.0];
+            tr.update(1, &s).unwrap();
+            angle += rate * 1e-3;
+        }
+        let est = match tr.joint_angles(0).unwrap() {
+            JointAngles::Hinge { angle_rad } => f64::from(angle_rad),
+            other => panic!("{other:?}"),
+        };
+        (est - angle).abs()
+    };
+    let (with, without) = (run(2.0), run(0.0));
+    assert!(with < 2e-3, "joint angle {with} rad off with the re-start");
+    assert!(
+        (without - 0.045).abs() < 5e-3,
+        "without it the bias integral stays: {without} rad"
+    );
+}
+
+#[test]
 fn estimated_hinge_axis_feeds_the_tracker() {
     // Unknown axis: the angle is NaN and flagged; after calibration it tracks the truth.
     let mut rng = Rng(77);

@@ -247,3 +247,22 @@ fn known_bias_bounds_the_rate_around_it() {
         Some(RestViolation::GyroNorm)
     );
 }
+
+#[test]
+fn an_unknown_bias_is_the_mean_of_a_short_start_rest() {
+    // A 3 s start rest (rest recognised after 1.5 s): with no calibration the bias starts as
+    // the running mean of the rest readings, so 1.5 s of them give it to within the noise
+    // (σ/√150 ≈ 0.02 °/s per axis). A low-pass from zero (τ = 5 s) would still miss
+    // 1 − e^{−0.3} ≈ 74 % of it.
+    let mut p = ModulePipeline::new(PipelineConfig::default());
+    let mut rng = Rng(11);
+    for k in 0..300u64 {
+        p.process_sample(&still_sample(&mut rng, k)).unwrap();
+    }
+    assert!(p.at_rest());
+    let b = p.bias_rad_s();
+    for i in 0..3 {
+        let err_dps = (b[i] - BIAS_RAD_S[i]) / DEG;
+        assert!(err_dps.abs() < 0.1, "axis {i}: {err_dps} °/s off after 3 s");
+    }
+}
