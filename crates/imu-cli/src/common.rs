@@ -75,14 +75,9 @@ pub fn session_config(p: &ProcessingArgs, source: &dyn Source) -> Result<Session
             },
         },
     };
-    // Independent sensors under the best method: each sensor's orientation filter tracks its
-    // own gyro bias, so the pipeline's low-pass bias tracking would only fight it (H2's advice;
-    // BROAD 01: 2.43° → 1.95° total RMSE).
-    if cfg.chain.as_ref().is_none_or(|c| c.spec.joint_count() == 0)
-        && method == imu_sim::eval::Method::Best
-    {
-        cfg.pipeline.bias_tracking = imu_core::pipeline::BiasTracking::Off;
-    }
+    // Independent 3-axis sensors under the best method: each sensor's orientation filter tracks
+    // its own gyro bias (see `SessionConfig::lone_bias_from_filter`).
+    cfg.lone_bias_from_filter = method == imu_sim::eval::Method::Best;
     cfg.calibration = match &p.calibration {
         Some(path) => Some(
             CalibrationFile::load(path)

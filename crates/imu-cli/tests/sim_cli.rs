@@ -284,9 +284,11 @@ fn lone_two_axis_modules_report_their_gravity_corrected_filter() {
     // The thesis modules' LPR503AL has no z gyro. Replayed without a chain, each module is a
     // lone root: its `quat` is its orientation filter's (the missing z is a property of the
     // part, not a dropout), so the inclination follows gravity instead of drifting with the
-    // integrated 2-axis gyro (measured on this recording before the change: 16.1° and 12.4°
-    // inclination RMSE; after: 7.4° and 0.6°, the rest being the simulated accelerometer
-    // errors), and no sample is flagged invalid.
+    // integrated 2-axis gyro, and no sample is flagged invalid. Its pipeline keeps tracking the
+    // bias at rest (the 2-axis filter has no bias estimate in motion, and no estimate beyond
+    // 2 °/s at all). Measured on this recording: 16.1° and 12.4° inclination RMSE with the
+    // bare integration; 7.4° and 0.6° from the filter with the pipeline's bias tracking off,
+    // as it then was for every independent sensor; 0.47° and 0.62° now.
     let dir = tmp("two-axis-lone");
     let (csv, est) = (dir.join("e1.csv"), dir.join("est.csv"));
     common::simulate("fanuc-exp1", 8.0, &csv);
@@ -298,7 +300,7 @@ fn lone_two_axis_modules_report_their_gravity_corrected_filter() {
             .and_then(|l| l.split_whitespace().last())
             .and_then(|v| v.parse().ok())
             .unwrap_or_else(|| panic!("no {sensor} inclination row in:\n{stdout}"));
-        assert!(rmse < 10.0, "{sensor} inclination RMSE {rmse}°:\n{stdout}");
+        assert!(rmse < 1.5, "{sensor} inclination RMSE {rmse}°:\n{stdout}");
     }
     let rows = common::lines(&est);
     let header: Vec<&str> = rows[0].split(',').collect();
@@ -347,9 +349,15 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
     // and what was integrated before the rest was recognised is dropped. Measured (seed 1):
     // fanuc-exp4 (thesis modules, 2-axis gyros) j5 0.17°, inclinations 0.31° / 0.65°, where
     // the release before gave 0.97° and 11.2° / 11.8°; chain5 (3-axis) hinges 0.5–1.3°,
-    // inclinations 0.2–1.9°, before 3.2–7.3° and up to 12.9°.
+    // inclinations 0.2–1.9°, before 3.2–7.3° and up to 12.9°; fanuc-exp6 (a rigid group of two
+    // 2-axis modules on the wrist, no joint) 1.7° / 2.0°, before 4.0° / 6.1° (its pipelines
+    // did not track the bias: the chain has no joint, so it counted as independent sensors).
     let dir = tmp("chain-accuracy");
-    for (scenario, joint_max, incl_max) in [("fanuc-exp4", 0.5, 1.5), ("chain5", 2.0, 3.0)] {
+    for (scenario, joint_max, incl_max) in [
+        ("fanuc-exp4", 0.5, 1.5),
+        ("chain5", 2.0, 3.0),
+        ("fanuc-exp6", 0.0, 3.0),
+    ] {
         let csv = dir.join(format!("{scenario}.csv"));
         let est = dir.join(format!("{scenario}-est.csv"));
         let chain = dir.join(format!("{scenario}.chain.toml"));
@@ -369,7 +377,10 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
             .iter()
             .filter(|(q, _)| q.ends_with(" inclination"))
             .collect();
-        assert!(!joints.is_empty() && !incl.is_empty(), "{stdout}");
+        assert!(
+            joints.is_empty() == (joint_max == 0.0) && !incl.is_empty(),
+            "{stdout}"
+        );
         for (q, rmse) in joints {
             assert!(*rmse < joint_max, "{scenario}: {q} RMSE {rmse}°\n{stdout}");
         }

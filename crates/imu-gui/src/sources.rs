@@ -171,6 +171,8 @@ fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, Fe
     let label = source_label(&req.source);
     let mut cfg = SessionConfig {
         collect_ticks: true,
+        // As `imu-cli replay` under its default (best) method.
+        lone_bias_from_filter: true,
         ..SessionConfig::default()
     };
     let user_chain = match &req.chain {

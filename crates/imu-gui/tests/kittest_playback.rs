@@ -144,6 +144,10 @@ const PEAK_S: f64 = 8.1;
 /// from [`PEAK_S`] to the end (the return move, truly +90°), degrees.
 fn exp1_with_axis_calibration(calibrate: bool, save_to: &std::path::Path) -> (Vec<String>, f64) {
     let mut h = harness();
+    // Seed 4: module 2's simulated gyro scale is off by about 0.4 %, a correction the return
+    // move shows (seed 1's k measures 0.9995 since the bias is the start rest's mean: too
+    // close to 1 to tell an applied correction from none).
+    h.state_mut().form.seed = 4;
     connect_sim(&mut h, "fanuc-exp1", 0);
     step_until(&mut h, 60.0, "module 2", true, |a| {
         a.store.active_modules().contains(&2)

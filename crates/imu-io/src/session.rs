@@ -75,6 +75,12 @@ pub struct SessionConfig {
     pub metadata: BTreeMap<String, String>,
     /// How a hinge whose chain entry has no `axis` gets one (see [`AxisEstimation`]).
     pub axis_estimation: AxisEstimation,
+    /// Independent sensors (no joints, no rigid groups) with three gyro axes leave the bias to
+    /// their orientation filter: their pipeline's bias tracking is switched off (two trackers
+    /// of one bias fight over it; BROAD 01: 2.43° → 1.95° total RMSE). A rigid group's root
+    /// integrates its fused rate and a 2-axis part's filter has no bias estimate in motion, so
+    /// theirs stays on. What `imu-cli` does under the `best` method.
+    pub lone_bias_from_filter: bool,
     /// Hinge axes known before the stream (by joint name), e.g. from a first pass
     /// ([`AxisEstimation::CollectOnly`] + [`Session::estimate_hinge_axes`]): set on the tracker
     /// before the first sample. Only used for hinges the chain gives no axis.
@@ -95,6 +101,7 @@ impl Default for SessionConfig {
             metadata: BTreeMap::new(),
             axis_estimation: AxisEstimation::default(),
             hinge_axes: BTreeMap::new(),
+            lone_bias_from_filter: false,
         }
     }
 }
@@ -744,6 +751,21 @@ impl Session {
         let mut pc = pc;
         // Nothing a session outputs reads the thesis's per-axis KF angles.
         pc.thesis_angles = false;
+        if self.cfg.lone_bias_from_filter {
+            let lone = self
+                .cfg
+                .chain
+                .as_ref()
+                .is_none_or(|c| c.spec.joint_count() == 0 && c.rigid_groups.is_empty());
+            let model_axes = match module {
+                Some(_) => pc.gyro_model.axes_present(),
+                None => [true; 3],
+            };
+            let three_axes = (0..3).all(|i| pc.gyr_axes_present[i] && model_axes[i]);
+            if lone && three_axes {
+                pc.bias_tracking = imu_core::pipeline::BiasTracking::Off;
+            }
+        }
         if let Some(cal) = self
             .cfg
             .calibration
