@@ -389,3 +389,30 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
         }
     }
 }
+
+#[test]
+fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
+    // imu9-random seed 6: one 9-axis module whose simulated gyro bias exceeds what the
+    // orientation filter learns by itself (2 °/s per axis). Its pipeline learns the bias in the
+    // start rest and removes the part beyond 1 °/s (BiasTracking::FirstRest); the filter learns
+    // the rest. Measured: 6.4° total RMSE, 28.5° with the pipeline's tracking off (as it was).
+    let dir = tmp("large-bias");
+    let (csv, est) = (dir.join("i9.csv"), dir.join("est.csv"));
+    ok(&[
+        "simulate",
+        "--scenario",
+        "imu9-random",
+        "--seed",
+        "6",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let stdout = common::replay_to(&csv, &est, &[]);
+    let rows = error_rows(&stdout);
+    let total = rows
+        .iter()
+        .find(|(q, _)| q == "imu total")
+        .map(|(_, v)| *v)
+        .unwrap_or_else(|| panic!("no total row in:\n{stdout}"));
+    assert!(total < 10.0, "total RMSE {total}°\n{stdout}");
+}

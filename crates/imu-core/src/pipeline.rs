@@ -147,6 +147,19 @@ pub enum BiasTracking {
         /// Time constant, s.
         tau_s: f32,
     },
+    /// For a sensor whose orientation filter tracks the bias itself but only up to a limit
+    /// (`OriParams::bias_clip_rad_s`, 2 °/s): the bias is learnt as by
+    /// [`BiasTracking::LowPass`] during the first rest only, then held, and only its part
+    /// beyond `leave_rad_s` per axis is removed from the output. A bias the filter can learn is
+    /// left to it (two trackers of one bias fight over it: BROAD 01 2.43° → 1.95° total RMSE
+    /// with the filter alone); a larger one, which the filter alone never learns, arrives at
+    /// the filter within its reach.
+    FirstRest {
+        /// Time constant, s.
+        tau_s: f32,
+        /// Largest bias per axis left in the output for the filter behind, rad/s.
+        leave_rad_s: f32,
+    },
     /// Carry the bias in a [`GyroBiasKf`] per axis (state `[θ, ω, b]`, random-walk bias,
     /// `ω = 0` pseudo-measurement at rest). The calibration bias is removed first; the KF
     /// tracks the remainder. Time constant: [`GyroBiasKfParams::bias_time_constant_s`].
@@ -471,6 +484,20 @@ impl PipelineConfig {
             BiasTracking::LowPass { tau_s } => {
                 require(pos(tau_s), "bias_tracking.LowPass.tau_s", tau_s, "positive")?;
             }
+            BiasTracking::FirstRest { tau_s, leave_rad_s } => {
+                require(
+                    pos(tau_s),
+                    "bias_tracking.FirstRest.tau_s",
+                    tau_s,
+                    "positive",
+                )?;
+                require(
+                    leave_rad_s >= 0.0,
+                    "bias_tracking.FirstRest.leave_rad_s",
+                    leave_rad_s,
+                    "non-negative",
+                )?;
+            }
             BiasTracking::Kalman(k) => {
                 require(
                     non_neg(k.q),
@@ -697,6 +724,8 @@ pub struct ModulePipeline {
     bias_known: bool,
     /// Time spent at rest with bias tracking since the bias became unknown, s.
     bias_learn_s: f32,
+    /// [`BiasTracking::FirstRest`]: the first rest with bias learning has ended.
+    bias_first_rest_over: bool,
 }
 
 impl ModulePipeline {
@@ -730,6 +759,7 @@ impl ModulePipeline {
             calibrator: None,
             bias_known: false,
             bias_learn_s: 0.0,
+            bias_first_rest_over: false,
         };
         p.set_calibration(&config.calibration);
         p
@@ -1081,7 +1111,12 @@ impl ModulePipeline {
             gyr_valid
         };
         let bias = self.bias_rad_s();
-        let gyr_out: Vec3 = core::array::from_fn(|i| gyr_med[i] - bias[i]);
+        let gyr_out: Vec3 = match self.config.bias_tracking {
+            BiasTracking::FirstRest { leave_rad_s, .. } => core::array::from_fn(|i| {
+                gyr_med[i] - (bias[i] - bias[i].clamp(-leave_rad_s, leave_rad_s))
+            }),
+            _ => core::array::from_fn(|i| gyr_med[i] - bias[i]),
+        };
 
         // Accelerometer: validity, optional median.
         let (acc_valid, acc_invalid) = valid_axes(
@@ -1144,8 +1179,14 @@ impl ModulePipeline {
         // Bias tracking.
         match self.config.bias_tracking {
             BiasTracking::Off => {}
-            BiasTracking::LowPass { tau_s } => {
-                if learn && dt_s > 0.0 && tau_s > 0.0 {
+            BiasTracking::LowPass { tau_s } | BiasTracking::FirstRest { tau_s, .. } => {
+                let first_only =
+                    matches!(self.config.bias_tracking, BiasTracking::FirstRest { .. });
+                if first_only && !learn && self.bias_learn_s > 0.0 {
+                    self.bias_first_rest_over = true;
+                }
+                if learn && dt_s > 0.0 && tau_s > 0.0 && !(first_only && self.bias_first_rest_over)
+                {
                     // Until the bias is known, and for the first τ of rest, the running mean of
                     // the rest readings (a low-pass from the unknown start would carry most of
                     // the bias for seconds: after a 2 s start rest still 2/3 of it at τ = 5 s).

@@ -266,3 +266,68 @@ fn an_unknown_bias_is_the_mean_of_a_short_start_rest() {
         assert!(err_dps.abs() < 0.1, "axis {i}: {err_dps} °/s off after 3 s");
     }
 }
+
+#[test]
+fn first_rest_tracking_learns_once_and_removes_only_the_excess() {
+    // BiasTracking::FirstRest: the bias (here 5, −5, −1 °/s) is learnt in the first rest and
+    // held after it; the output keeps up to leave_rad_s (2 °/s) of it per axis for the
+    // orientation filter behind, so x and y come out at ±2 °/s and z (within reach) keeps all
+    // of its −1 °/s.
+    let leave = 2.0 * DEG;
+    let mut p = ModulePipeline::new(PipelineConfig {
+        bias_tracking: BiasTracking::FirstRest {
+            tau_s: 5.0,
+            leave_rad_s: leave,
+        },
+        ..PipelineConfig::default()
+    });
+    let mut rng = Rng(5);
+    let mut k = 0u64;
+    for _ in 0..400 {
+        p.process_sample(&still_sample(&mut rng, k)).unwrap();
+        k += 1;
+    }
+    let learnt = p.bias_rad_s();
+    for i in 0..3 {
+        let err_dps = (learnt[i] - BIAS_RAD_S[i]) / DEG;
+        assert!(
+            err_dps.abs() < 0.1,
+            "axis {i}: {err_dps} °/s off after the first rest"
+        );
+    }
+    // Mean output over a further second at rest: the bias less what is removed.
+    let mut mean = [0.0f32; 3];
+    let n = 100;
+    for _ in 0..n {
+        let out = p.process_sample(&still_sample(&mut rng, k)).unwrap();
+        k += 1;
+        for i in 0..3 {
+            mean[i] += out.gyr_rad_s[i] / n as f32;
+        }
+    }
+    let expected = [leave, -leave, -DEG];
+    for i in 0..3 {
+        let err_dps = (mean[i] - expected[i]) / DEG;
+        assert!(
+            err_dps.abs() < 0.1,
+            "axis {i}: output {} °/s",
+            mean[i] / DEG
+        );
+    }
+    // A motion ends the first rest; a second rest with another bias learns nothing.
+    let learnt = p.bias_rad_s();
+    for j in 0..300u64 {
+        let w = 0.5 * (j as f32 * 0.05).sin();
+        p.process_sample(&sample(k * 10_000, [w, w, 0.0], [0.0, 0.0, G]))
+            .unwrap();
+        k += 1;
+    }
+    for _ in 0..500 {
+        let mut s = still_sample(&mut rng, k);
+        s.gyr_rad_s[0] += 1.0 * DEG;
+        p.process_sample(&s).unwrap();
+        k += 1;
+    }
+    assert!(p.at_rest(), "the second rest is recognised");
+    assert_eq!(p.bias_rad_s(), learnt, "held after the first rest");
+}

@@ -76,10 +76,15 @@ pub struct SessionConfig {
     /// How a hinge whose chain entry has no `axis` gets one (see [`AxisEstimation`]).
     pub axis_estimation: AxisEstimation,
     /// Independent sensors (no joints, no rigid groups) with three gyro axes leave the bias to
-    /// their orientation filter: their pipeline's bias tracking is switched off (two trackers
-    /// of one bias fight over it; BROAD 01: 2.43° → 1.95° total RMSE). A rigid group's root
-    /// integrates its fused rate and a 2-axis part's filter has no bias estimate in motion, so
-    /// theirs stays on. What `imu-cli` does under the `best` method.
+    /// their orientation filter as far as it reaches: their pipeline's `LowPass` tracking
+    /// becomes [`BiasTracking::FirstRest`](imu_core::pipeline::BiasTracking::FirstRest) with
+    /// half the filter's `bias_clip_rad_s` left in the signal (any other tracking is switched
+    /// off). Two trackers of one bias fight over it (BROAD 01: 2.43° → 1.95° total RMSE with
+    /// the filter alone; BROAD's biases stay within reach, so its replays are unchanged), but a
+    /// consumer gyro's bias beyond the filter's clip is never learnt by the filter alone
+    /// (`imu9-random` seed 6: 28.5° → 6.4° total RMSE). A rigid group's root integrates its
+    /// fused rate and a 2-axis part's filter has no bias estimate in motion, so their tracking
+    /// stays as configured. What `imu-cli` does under the `best` method, and the GUI.
     pub lone_bias_from_filter: bool,
     /// Hinge axes known before the stream (by joint name), e.g. from a first pass
     /// ([`AxisEstimation::CollectOnly`] + [`Session::estimate_hinge_axes`]): set on the tracker
@@ -763,7 +768,18 @@ impl Session {
             };
             let three_axes = (0..3).all(|i| pc.gyr_axes_present[i] && model_axes[i]);
             if lone && three_axes {
-                pc.bias_tracking = imu_core::pipeline::BiasTracking::Off;
+                pc.bias_tracking = match pc.bias_tracking {
+                    imu_core::pipeline::BiasTracking::LowPass { tau_s } => {
+                        imu_core::pipeline::BiasTracking::FirstRest {
+                            tau_s,
+                            // (Half: a residual at the filter's clip also sits at the edge
+                            // of its rest check, measured worse: imu9-random seed 2 18.3°
+                            // total RMSE with the whole clip, 8.2° with half.)
+                            leave_rad_s: 0.5 * self.cfg.tracker.filter.bias_clip_rad_s,
+                        }
+                    }
+                    _ => imu_core::pipeline::BiasTracking::Off,
+                };
             }
         }
         if let Some(cal) = self
