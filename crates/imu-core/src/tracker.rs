@@ -213,7 +213,7 @@ pub enum RootSource {
     /// without the bias estimate in motion (which needs three axes) the filter's
     /// gravity-corrected inclination was the worse reference for the joints upstream of the
     /// first sensor on the simulated FANUC runs (`imu-cli eval`, e.g. exp. 4 joint 3 RMSE
-    /// 0.05° → 1.0°).
+    /// 0.07° → 1.04°).
     #[default]
     Auto,
     /// The thesis: gyro integration from the start pose (the base frame is fixed).
