@@ -301,6 +301,14 @@ impl Default for PipelineConfig {
 }
 
 impl PipelineConfig {
+    /// The gyro axes raw records deliver, `[x, y, z]`: the sensor model's that
+    /// [`gyr_axes_present`](Self::gyr_axes_present) keeps (SI samples have
+    /// `gyr_axes_present`'s).
+    pub fn record_gyro_axes(&self) -> [bool; 3] {
+        let m = self.gyro_model.axes_present();
+        core::array::from_fn(|i| self.gyr_axes_present[i] && m[i])
+    }
+
     /// The thesis's processing exactly: [`Default`] but with the calibration bias held
     /// fixed ([`BiasTracking::Off`]) and the plain median(3) (no spike gate).
     pub fn thesis() -> Self {
@@ -726,9 +734,6 @@ pub struct ModulePipeline {
     bias_learn_s: f32,
     /// [`BiasTracking::FirstRest`]: the first rest with bias learning has ended.
     bias_first_rest_over: bool,
-    /// Part of the bias per axis left in the output, rad/s: `leave_rad_s` of
-    /// [`BiasTracking::FirstRest`], else 0 (the whole bias is removed).
-    bias_leave_rad_s: f32,
 }
 
 impl ModulePipeline {
@@ -739,13 +744,8 @@ impl ModulePipeline {
             _ => GyroBiasKfParams::default(),
         };
         let acc_params = config.acc_kf.unwrap_or_default();
-        let bias_leave_rad_s = match config.bias_tracking {
-            BiasTracking::FirstRest { leave_rad_s, .. } => leave_rad_s,
-            _ => 0.0,
-        };
         let mut p = Self {
             config,
-            bias_leave_rad_s,
             median_gyr: Median3Axis::new(),
             median_acc: Median3Axis::new(),
             rest: RestDetector::new(config.rest),
@@ -807,6 +807,7 @@ impl ModulePipeline {
         self.bias_known = c.gyr_bias_rad_s.iter().any(|&b| b != 0.0)
             || c.gyr_var_rad2_s2.iter().any(|&v| is_pos_finite(v));
         self.bias_learn_s = 0.0;
+        self.bias_first_rest_over = false;
         let bias_params = match self.config.bias_tracking {
             BiasTracking::Kalman(p) => p,
             _ => GyroBiasKfParams::default(),
@@ -952,8 +953,7 @@ impl ModulePipeline {
     /// always `NAN`). SI samples ([`process_sample`](Self::process_sample)) have the axes of
     /// [`PipelineConfig::gyr_axes_present`].
     pub fn record_gyro_axes(&self) -> [bool; 3] {
-        let m = self.config.gyro_model.axes_present();
-        core::array::from_fn(|i| self.config.gyr_axes_present[i] && m[i])
+        self.config.record_gyro_axes()
     }
 
     /// Process one raw record at unwrapped time `t_us` (µs; see [`TimeUnwrapper`]).
@@ -1121,7 +1121,10 @@ impl ModulePipeline {
         let bias = self.bias_rad_s();
         // `FirstRest` removes only the part beyond `leave`; the plain subtraction otherwise
         // (no per-axis comparisons: measured on the Cortex-M4F, +49 instructions per sample).
-        let leave = self.bias_leave_rad_s;
+        let leave = match self.config.bias_tracking {
+            BiasTracking::FirstRest { leave_rad_s, .. } => leave_rad_s,
+            _ => 0.0,
+        };
         let gyr_out: Vec3 = if leave > 0.0 {
             core::array::from_fn(|i| {
                 let b = bias[i];

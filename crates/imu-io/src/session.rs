@@ -111,6 +111,15 @@ impl Default for SessionConfig {
     }
 }
 
+/// The gyro axes a sensor's samples carry: the sensor model's for a module's raw records, the
+/// recording's columns for SI samples (imu-csv), as `pc` says.
+fn sensor_gyro_axes(pc: &PipelineConfig, module: Option<u8>) -> [bool; 3] {
+    match module {
+        Some(_) => pc.record_gyro_axes(),
+        None => pc.gyr_axes_present,
+    }
+}
+
 /// How the session estimates the axis of a hinge the chain declares without `axis`
 /// (FORMATS §3: "estimated when absent"), with [`imu_core::calib::hinge`] (Seel's constraint
 /// on the two sensors' clean gyro rates; the accelerometers only help decide the relative sign).
@@ -762,12 +771,7 @@ impl Session {
                 .chain
                 .as_ref()
                 .is_none_or(|c| c.spec.joint_count() == 0 && c.rigid_groups.is_empty());
-            let model_axes = match module {
-                Some(_) => pc.gyro_model.axes_present(),
-                None => [true; 3],
-            };
-            let three_axes = (0..3).all(|i| pc.gyr_axes_present[i] && model_axes[i]);
-            if lone && three_axes {
+            if lone && sensor_gyro_axes(&pc, module) == [true; 3] {
                 pc.bias_tracking = match pc.bias_tracking {
                     imu_core::pipeline::BiasTracking::LowPass { tau_s } => {
                         imu_core::pipeline::BiasTracking::FirstRest {
@@ -857,10 +861,7 @@ impl Session {
             self.sensors[sensor].tracker_index = Some(seg);
             // A part's absent gyro axis (the LPR503AL's z) is no dropout for its filter.
             let st = &self.sensors[sensor];
-            let axes = match st.module {
-                Some(_) => st.pipeline.record_gyro_axes(),
-                None => st.pipeline_cfg.gyr_axes_present,
-            };
+            let axes = sensor_gyro_axes(&st.pipeline_cfg, st.module);
             tracker.set_gyro_axes(seg, axes).map_err(|e| Error::Core {
                 origin: self.chain.path.display().to_string(),
                 message: e.to_string(),
