@@ -323,7 +323,7 @@ fn bad_inputs_give_one_clear_error() {
         text.push_str(&format!("{},0.01,0,0,0,0,9.81\n", k as f64 * 0.01));
     }
     text.push_str("30.5,x,0,0,0,0,9.81\n");
-    std::fs::write(p("late.csv"), text).unwrap();
+    std::fs::write(p("late.csv"), &text).unwrap();
     let partial = p("partial.mcap");
     let e = fails(&[
         "replay",
@@ -343,6 +343,37 @@ fn bad_inputs_give_one_clear_error() {
             "{report}"
         );
     }
+    // A gzip recording cut short (a copy that did not finish): the rows before the cut are
+    // processed and written, the error names the line and byte where the text ended.
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    std::io::Write::write_all(&mut gz, text.as_bytes()).unwrap();
+    let full = gz.finish().unwrap();
+    std::fs::write(p("cut.csv.gz"), &full[..full.len() / 2]).unwrap();
+    let est = p("cut_est.csv");
+    let e = fails(&[
+        "replay",
+        p("cut.csv.gz").to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("cut.csv.gz:") && e.contains("read failed") && e.contains("truncated"),
+        "{e}"
+    );
+    let line: usize = e
+        .split("cut.csv.gz:")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no line in {e}"));
+    assert!(line > 100 && line < 3002, "{e}");
+    let written = std::fs::read_to_string(&est).unwrap();
+    let rows = written.lines().count() - 1;
+    // (Lines 2 .. line − 1 are complete rows; one estimate row per sample.)
+    assert!(
+        rows <= line - 2 && rows + 10 >= line - 2,
+        "{rows} rows for a cut at line {line}"
+    );
     // Output of a wrong kind.
     let e = fails(&[
         "replay",

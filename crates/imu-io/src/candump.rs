@@ -9,7 +9,7 @@
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result, io_err};
+use crate::error::{Error, Result};
 
 /// One classic CAN frame with its receive time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -206,7 +206,12 @@ impl CandumpReader {
                         line: self.line_no + 1,
                         message: "not UTF-8 text".into(),
                     },
-                    _ => io_err(&self.path, "read", e),
+                    _ => Error::ReadAt {
+                        path: self.path.clone(),
+                        line: Some(self.line_no + 1),
+                        byte_offset: None,
+                        source: e,
+                    },
                 })?;
             if n == 0 {
                 return Ok(None);
@@ -314,5 +319,51 @@ mod tests {
         assert!(r.next_frame().unwrap().is_some());
         let e = r.next_frame().unwrap_err().to_string();
         assert!(e.starts_with("x.log:3: bad candump line"), "{e}");
+    }
+
+    /// A gzip log cut short: its complete lines are read, then an error names the next line.
+    #[test]
+    fn a_truncated_gzip_log_names_the_line() {
+        use std::io::Write;
+        let mut text = String::new();
+        for k in 0..3000 {
+            text.push_str(&format!(
+                "({}.{:06}) can0 1{:02X}#0102{:04X}\n",
+                k / 1000,
+                k % 1000 * 1000,
+                k % 32,
+                k
+            ));
+        }
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(text.as_bytes()).unwrap();
+        let full = gz.finish().unwrap();
+        let cut = full[..full.len() / 2].to_vec();
+        let mut recovered = Vec::new();
+        let _ = std::io::Read::read_to_end(
+            &mut flate2::read::MultiGzDecoder::new(&cut[..]),
+            &mut recovered,
+        );
+        let complete = recovered.iter().filter(|&&b| b == b'\n').count() as u64;
+        let mut r = CandumpReader::from_reader(
+            Path::new("cut.log.gz"),
+            Box::new(std::io::BufReader::new(flate2::read::MultiGzDecoder::new(
+                std::io::Cursor::new(cut),
+            ))),
+        );
+        let mut frames = 0u64;
+        let e = loop {
+            match r.next_frame() {
+                Ok(Some(_)) => frames += 1,
+                Ok(None) => panic!("a truncated stream is an error, not a silent end"),
+                Err(e) => break e.to_string(),
+            }
+        };
+        assert_eq!(frames, complete);
+        assert!(
+            e.starts_with(&format!("cut.log.gz:{}: read failed", complete + 1))
+                && e.contains("truncated or corrupt"),
+            "{e}"
+        );
     }
 }

@@ -53,6 +53,18 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// Reading a recording failed part-way, after what came before was read (a gzip file that
+    /// is truncated or corrupt, a device error).
+    ReadAt {
+        /// The file.
+        path: PathBuf,
+        /// The line being read (1-based; text formats): every line before it was read.
+        line: Option<u64>,
+        /// How far the (decompressed) content was read, in bytes, when known.
+        byte_offset: Option<u64>,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// A TOML file (chain, calibration) is malformed or has a wrong value.
     Toml {
         /// The file.
@@ -197,6 +209,30 @@ impl fmt::Display for Error {
                 "{}:{line} (byte {byte_offset}): malformed record: {message}",
                 path.display()
             ),
+            Self::ReadAt {
+                path,
+                line,
+                byte_offset,
+                source,
+            } => {
+                write!(f, "{}", path.display())?;
+                if let Some(line) = line {
+                    write!(f, ":{line}")?;
+                }
+                if let Some(b) = byte_offset {
+                    write!(f, " (byte {b})")?;
+                }
+                write!(f, ": read failed: {source}")?;
+                // flate2's words for a gzip stream that ends early or does not inflate.
+                let msg = source.to_string();
+                if msg.contains("deflate stream") || msg.contains("gzip") {
+                    write!(
+                        f,
+                        " (the gzip file is truncated or corrupt; what came before was read)"
+                    )?;
+                }
+                Ok(())
+            }
             Self::Toml {
                 path,
                 line,

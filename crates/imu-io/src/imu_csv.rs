@@ -109,6 +109,8 @@ pub struct ImuCsvReader {
     metadata: CsvMetadata,
     layout: CsvLayout,
     lines_before_header: u64,
+    /// Bytes of the comment and blank lines before the header (the CSV parser counts from it).
+    bytes_before_header: u64,
     record: csv::ByteRecord,
     t0_s: Option<f64>,
     prev_t_s: f64,
@@ -318,12 +320,18 @@ impl ImuCsvReader {
     pub fn from_reader(path: &Path, mut input: Box<dyn BufRead + Send>) -> Result<Self> {
         let mut metadata = CsvMetadata::default();
         let mut lines_before_header = 0u64;
+        let mut bytes_before_header = 0u64;
         let mut header = Vec::new();
         loop {
             header.clear();
             let n = input
                 .read_until(b'\n', &mut header)
-                .map_err(|e| io_err(path, "read", e))?;
+                .map_err(|source| Error::ReadAt {
+                    path: path.to_path_buf(),
+                    line: Some(lines_before_header + 1),
+                    byte_offset: Some(bytes_before_header),
+                    source,
+                })?;
             if n == 0 {
                 return Err(Error::CsvHeader {
                     path: path.to_path_buf(),
@@ -336,6 +344,7 @@ impl ImuCsvReader {
             let trimmed = text.trim();
             if let Some(comment) = trimmed.strip_prefix('#') {
                 lines_before_header += 1;
+                bytes_before_header += n as u64;
                 if let Some((k, v)) = comment.split_once(':') {
                     let (k, v) = (k.trim().to_string(), v.trim().to_string());
                     if k == "rate_hz" {
@@ -348,6 +357,7 @@ impl ImuCsvReader {
             }
             if trimmed.is_empty() {
                 lines_before_header += 1;
+                bytes_before_header += n as u64;
                 continue;
             }
             break;
@@ -377,6 +387,7 @@ impl ImuCsvReader {
             metadata,
             layout,
             lines_before_header,
+            bytes_before_header,
             record: csv::ByteRecord::new(),
             t0_s: None,
             prev_t_s: f64::NEG_INFINITY,
@@ -416,10 +427,6 @@ impl ImuCsvReader {
             .reader
             .read_byte_record(&mut self.record)
             .map_err(|e| {
-                let (line, byte_offset) = e
-                    .position()
-                    .map(|p| (p.line() + self.lines_before_header, p.byte()))
-                    .unwrap_or((0, 0));
                 let message = match e.kind() {
                     csv::ErrorKind::UnequalLengths {
                         expected_len, len, ..
@@ -428,11 +435,33 @@ impl ImuCsvReader {
                     }
                     _ => e.to_string(),
                 };
-                Error::CsvRecord {
-                    path: self.path.clone(),
-                    line,
-                    byte_offset,
-                    message,
+                let (line, byte_offset) = e
+                    .position()
+                    .map(|p| {
+                        (
+                            p.line() + self.lines_before_header,
+                            p.byte() + self.bytes_before_header,
+                        )
+                    })
+                    .unwrap_or((0, 0));
+                match e.into_kind() {
+                    // No position in the error: the parser's own is how far the text was read
+                    // (inside the record that could not be completed).
+                    csv::ErrorKind::Io(source) => {
+                        let at = self.reader.position();
+                        Error::ReadAt {
+                            path: self.path.clone(),
+                            line: Some(at.line() + self.lines_before_header),
+                            byte_offset: Some(at.byte() + self.bytes_before_header),
+                            source,
+                        }
+                    }
+                    _ => Error::CsvRecord {
+                        path: self.path.clone(),
+                        line,
+                        byte_offset,
+                        message,
+                    },
                 }
             })?;
         if !more {
@@ -643,5 +672,67 @@ mod tests {
         assert_eq!(rows[1].samples[0].unwrap().gyr_rad_s[1], 4.0);
         assert_eq!(rows[1].samples[0].unwrap().t_us, 20_000);
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// A gzip file cut short: the rows before the cut are read, then one error naming the line
+    /// and the byte (of the decompressed text, comment lines included) where the text ended.
+    #[test]
+    fn a_truncated_gzip_names_the_line_and_byte_it_ended_at() {
+        use std::io::Write;
+        let mut text = String::from("# rate_hz: 100\n# source: cut\nt,a.gyr_x,a.gyr_y\n");
+        for k in 0..4000 {
+            text.push_str(&format!(
+                "{:.2},{}.25,{}.5\n",
+                k as f64 * 0.01,
+                k % 7,
+                k % 11
+            ));
+        }
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(text.as_bytes()).unwrap();
+        let full = gz.finish().unwrap();
+        let cut = &full[..full.len() / 2];
+        // What a streaming decoder recovers from the cut file: the lines the reader must deliver.
+        let mut recovered = Vec::new();
+        let _ =
+            std::io::Read::read_to_end(&mut flate2::read::MultiGzDecoder::new(cut), &mut recovered);
+        assert!(recovered.len() > 1000 && recovered.len() < text.len());
+        let complete_lines = recovered.iter().filter(|&&b| b == b'\n').count() as u64;
+        let r = ImuCsvReader::from_reader(
+            Path::new("cut.csv.gz"),
+            Box::new(std::io::BufReader::new(flate2::read::MultiGzDecoder::new(
+                Cursor::new(cut.to_vec()),
+            ))),
+        )
+        .unwrap();
+        let mut rows = 0u64;
+        let mut err = None;
+        for row in r {
+            match row {
+                Ok(_) => rows += 1,
+                Err(e) => {
+                    err = Some(e);
+                    break;
+                }
+            }
+        }
+        let err = err.expect("a truncated stream is an error, not a silent end");
+        // Three lines before the data; a partial last line is not a row.
+        assert_eq!(rows, complete_lines - 3);
+        match &err {
+            Error::ReadAt {
+                line, byte_offset, ..
+            } => {
+                assert_eq!(*line, Some(complete_lines + 1));
+                assert_eq!(*byte_offset, Some(recovered.len() as u64));
+            }
+            other => panic!("wrong error: {other}"),
+        }
+        let msg = err.to_string();
+        assert!(
+            msg.starts_with(&format!("cut.csv.gz:{} (byte ", complete_lines + 1))
+                && msg.contains("truncated or corrupt"),
+            "{msg}"
+        );
     }
 }

@@ -235,7 +235,14 @@ impl Source for CaptureSource {
             match self.input.read(&mut buf) {
                 Ok(n) => break n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(io_err(&self.path, "read", e)),
+                Err(source) => {
+                    return Err(Error::ReadAt {
+                        path: self.path.clone(),
+                        line: None,
+                        byte_offset: Some(self.consumed),
+                        source,
+                    });
+                }
             }
         };
         if n == 0 {
