@@ -132,12 +132,7 @@ impl CalibrationFile {
         let f: Self = toml::from_str(text).map_err(|e| Error::Toml {
             path: path.to_path_buf(),
             line: e.span().map(|s| line_of(text, s.start)),
-            key: e
-                .message()
-                .split('`')
-                .nth(1)
-                .unwrap_or_default()
-                .to_string(),
+            key: crate::chain_toml::key_of(&e, text),
             message: e.message().trim().to_string(),
         })?;
         if f.format != FORMAT {

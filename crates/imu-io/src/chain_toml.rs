@@ -163,7 +163,7 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
     let file: ChainFile = toml::from_str(text).map_err(|e| {
         let line = e.span().map(|s| line_of(text, s.start));
         let message = e.message().trim().to_string();
-        let key = key_from_message(&message);
+        let key = key_of(&e, text);
         toml_err(line, key, message)
     })?;
     let mut b = ChainBuilder::new();
@@ -299,8 +299,22 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
     })
 }
 
-fn key_from_message(message: &str) -> String {
-    // toml's messages quote the key: "unknown field `snesor`, expected one of ..." / "missing field `sensor`"
+/// The key a TOML/serde error names: "unknown field `snesor`, expected one of ...", "missing
+/// field `sensor`", or for "duplicate key" the key its span covers in `text`. Empty for a syntax
+/// error, whose quoted words are the tokens the parser expected ("expected newline, `#`").
+pub(crate) fn key_of(e: &toml::de::Error, text: &str) -> String {
+    let message = e.message();
+    if message.starts_with("duplicate key") {
+        return e
+            .span()
+            .and_then(|s| text.get(s))
+            .map(|k| k.trim().trim_matches('"').to_string())
+            .unwrap_or_default();
+    }
+    const NAMING: [&str; 3] = ["unknown field", "missing field", "duplicate field"];
+    if !NAMING.iter().any(|p| message.starts_with(p)) {
+        return String::new();
+    }
     message
         .split('`')
         .nth(1)
@@ -445,6 +459,11 @@ axis = [1.0, 0.0, 0.0]
         assert!(e.starts_with("c.toml:7: key 'segment[1].mount'"), "{e}");
         let e = err(&GOOD.replace("length = 0.30", "length = \"long\""));
         assert!(e.starts_with("c.toml:11"), "{e}");
+        // A syntax error names its line; the tokens the parser expected are no key.
+        let e = err(&GOOD.replace("[[joint]]", "[1joint]]"));
+        assert!(e.starts_with("c.toml:13: ") && !e.contains("key '"), "{e}");
+        let e = err(&GOOD.replace("name = \"elbow\"", "name = \"elbow\"\nname = \"knee\""));
+        assert!(e.contains("key 'name'") && e.contains("duplicate"), "{e}");
         let e = err("");
         assert!(e.contains("no segments"), "{e}");
         let e = err(&GOOD.replace("module = 2", "module = 40"));
