@@ -12,7 +12,7 @@ use imu_core::ImuSample;
 
 use crate::candump::{CanFrame, CandumpReader};
 use crate::error::{Error, PortErrorKind, Result, io_err};
-use crate::imu_csv::{CsvLayout, CsvRow, ImuCsvReader, open_maybe_gz};
+use crate::imu_csv::{CsvLayout, CsvRow, ImuCsvReader, is_gzip, open_maybe_gz};
 use crate::mcap_io::{ENCODING_CAN, ENCODING_SERIAL, McapItem, McapReader, decode_can};
 
 /// One unit of input.
@@ -211,11 +211,13 @@ impl std::fmt::Debug for CaptureSource {
 impl CaptureSource {
     /// Opens a capture (plain or gzip).
     pub fn open(path: &Path) -> Result<Self> {
+        // `consumed` counts decompressed bytes: a gzip file's length is no total for them.
+        let total = if is_gzip(path)? { None } else { file_len(path) };
         Ok(Self {
             path: path.to_path_buf(),
             input: open_maybe_gz(path)?,
             consumed: 0,
-            total: file_len(path),
+            total,
         })
     }
 }
@@ -664,5 +666,42 @@ impl Source for CanSource {
                 message: format!("read failed: {e}"),
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The progress of a capture counts the bytes it delivers: a plain file's length is their
+    /// total, a gzip file's is not (the bar would run past its end).
+    #[test]
+    fn capture_progress_has_a_total_only_for_plain_files() {
+        use std::io::Write;
+        let dir = std::env::temp_dir().join(format!("imu-io-cap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let data: Vec<u8> = (0..20_000u32).map(|i| (i % 7) as u8).collect();
+        let plain = dir.join("c.bin");
+        std::fs::write(&plain, &data).unwrap();
+        let gz_path = dir.join("c.bin.gz");
+        let mut gz = flate2::write::GzEncoder::new(
+            std::fs::File::create(&gz_path).unwrap(),
+            flate2::Compression::fast(),
+        );
+        gz.write_all(&data).unwrap();
+        gz.finish().unwrap();
+        for (path, total) in [(&plain, Some(data.len() as u64)), (&gz_path, None)] {
+            let mut src = CaptureSource::open(path).unwrap();
+            assert_eq!(src.progress(), (0, total), "{}", path.display());
+            let mut got = 0u64;
+            while let Some(SourceEvent::SerialBytes { bytes, .. }) =
+                src.next_event(Duration::ZERO).unwrap()
+            {
+                got += bytes.len() as u64;
+            }
+            assert_eq!(got, data.len() as u64);
+            assert_eq!(src.progress(), (got, total), "{}", path.display());
+        }
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }
