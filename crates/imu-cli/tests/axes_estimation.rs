@@ -161,6 +161,30 @@ fn chain5_without_axes_warns_on_weak_excitation() {
         let declared = compare(&with.column(&format!("{joint}.angle")), &gt).plain;
         let f = compare(&without.column(&format!("{joint}.angle")), &gt);
         let (plain, n) = (f.plain, f.n);
+        // The joint's flags column: the first row waits for its sensors (NOT_READY), the start
+        // relation's yaw comes from gravity (YAW_ASSUMED), and with 3-axis gyros the fused
+        // method corrects the differential angle (FUSION_CORRECTED) almost all the time.
+        use imu_core::tracker::JointFlags;
+        for table in [&with, &without] {
+            let flags: Vec<u16> = table
+                .column(&format!("{joint}.flags"))
+                .iter()
+                .map(|f| *f as u16)
+                .collect();
+            assert_eq!(flags.len(), input.rows.len());
+            assert!(
+                flags[0] & JointFlags::NOT_READY != 0,
+                "{joint}: {}",
+                flags[0]
+            );
+            let share = |bit: u16| {
+                flags.iter().filter(|f| **f & bit != 0).count() as f64 / flags.len() as f64
+            };
+            assert!(share(JointFlags::NOT_READY) < 0.01, "{joint}");
+            assert!(share(JointFlags::YAW_ASSUMED) > 0.99, "{joint}");
+            assert!(share(JointFlags::FUSION_CORRECTED) > 0.9, "{joint}");
+            assert_eq!(share(JointFlags::AXIS_UNKNOWN), 0.0, "{joint}");
+        }
         eprintln!("{joint}: declared {declared:.3}°, estimated {plain:.3}° over {n} rows");
         assert!(n > input.rows.len() / 2);
         assert!(

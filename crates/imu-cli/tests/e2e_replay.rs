@@ -28,6 +28,17 @@ fn replay_of_every_format_agrees_and_mcap_is_valid() {
         rows_a[0]
     );
     assert!(rows_a[0].contains(",j5.angle"), "{}", rows_a[0]);
+    // The thesis module's 2-axis gyros: its hinges run the pure differential method, which the
+    // joint's flags column tells (never FUSION_CORRECTED; the gravity start's yaw is assumed).
+    let col = rows_a[0].split(',').position(|c| c == "j5.flags").unwrap();
+    let j5_flags: Vec<u16> = rows_a[1..]
+        .iter()
+        .map(|r| r.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    let fused = imu_core::tracker::JointFlags::FUSION_CORRECTED;
+    let yaw = imu_core::tracker::JointFlags::YAW_ASSUMED;
+    assert!(j5_flags.iter().all(|f| f & fused == 0));
+    assert!(j5_flags.iter().filter(|f| **f & yaw != 0).count() > j5_flags.len() * 9 / 10);
     // .bin → MCAP with pipeline outputs, then MCAP → CSV: the same estimates.
     let m = d.join("out.mcap");
     replay_to(

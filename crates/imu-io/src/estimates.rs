@@ -4,8 +4,10 @@
 //! Hamilton, scalar first), then per joint `<joint>.angle` (hinge, rad) or `<joint>.roll,
 //! <joint>.pitch, <joint>.yaw` (3-DOF, Z-Y-X, rad), then the extra columns
 //! `<sensor>.quat6d_w, quat6d_x, quat6d_y, quat6d_z` (the orientation filter's heading-free 6D
-//! estimate, sensor → world; NaN without a filter) and `<sensor>.flags` (the
-//! [`imu_core::SampleFlags`] bits of the sensor's latest sample, decimal).
+//! estimate, sensor → world; NaN without a filter), `<sensor>.flags` (the
+//! [`imu_core::SampleFlags`] bits of the sensor's latest sample, decimal) and `<joint>.flags`
+//! (the [`imu_core::tracker::JointFlags`] bits of the joint's latest angle, decimal: axis
+//! unknown, yaw assumed, fusion-corrected, gap, …).
 //!
 //! Numbers are written in fixed point (quaternions and angles with 7 decimals, `t` with 6), with
 //! a hand-written formatter: the writer must keep up with replays of 32 modules at 200× real time.
@@ -35,6 +37,8 @@ pub struct EstimateRow<'a> {
     pub quats_6d: &'a [[f32; 4]],
     /// Per sensor: flag bits of its latest sample.
     pub flags: &'a [u16],
+    /// Per joint: flag bits of its latest angle ([`imu_core::tracker::JointFlags`]).
+    pub joint_flags: &'a [u16],
 }
 
 /// Streams estimate rows to any writer. Call [`EstimatesWriter::finish`] to flush.
@@ -77,6 +81,9 @@ impl<W: Write> EstimatesWriter<W> {
         for s in sensors {
             h.push_str(&format!(",{s}.flags"));
         }
+        for (j, _) in joints {
+            h.push_str(&format!(",{j}.flags"));
+        }
         h.push('\n');
         out.write_all(h.as_bytes())?;
         Ok(Self {
@@ -101,7 +108,7 @@ impl<W: Write> EstimatesWriter<W> {
         // Every value takes at most `MAX_VALUE_BYTES` (separator included), so a buffer of that
         // size per value holds any row; writing through a cursor into it avoids a bounds-checked
         // push and a `memcpy` call per value.
-        let values = 1 + 9 * self.n_sensors + n_joint_values;
+        let values = 1 + 9 * self.n_sensors + n_joint_values + self.joints.len();
         let need = values * MAX_VALUE_BYTES + 1;
         if self.buf.len() < need {
             self.buf.resize(need, 0);
@@ -163,6 +170,14 @@ impl<W: Write> EstimatesWriter<W> {
             pos = comma_uint(buf, pos, f);
         }
         for _ in have_flags..self.n_sensors {
+            pos = comma_uint(buf, pos, 0);
+        }
+        let n_joints = self.joints.len();
+        let have_joint_flags = row.joint_flags.len().min(n_joints);
+        for &f in &row.joint_flags[..have_joint_flags] {
+            pos = comma_uint(buf, pos, f);
+        }
+        for _ in have_joint_flags..n_joints {
             pos = comma_uint(buf, pos, 0);
         }
         let mut c = Cursor { buf, pos };
@@ -777,6 +792,9 @@ mod tests {
             let (quats, quats_6d) = (ext(&quats), ext(&quats_6d));
             let mut flags = flags;
             flags.push(99);
+            // Joint flags: none, one of the two, both, and one past the joint count.
+            let joint_flags = [3u16, 65_535, 7];
+            let nj = row % 4;
             let t_s = row as f64 * 1e-3;
             w.write_row(&EstimateRow {
                 t_s,
@@ -784,6 +802,7 @@ mod tests {
                 joints: &joint_vals,
                 quats_6d: &quats_6d[..n6],
                 flags: &flags[..nf],
+                joint_flags: &joint_flags[..nj],
             })
             .unwrap();
             let mut b = Vec::new();
@@ -801,6 +820,11 @@ mod tests {
             for i in 0..5 {
                 b.extend_from_slice(
                     format!(",{}", flags[..nf].get(i).copied().unwrap_or(0)).as_bytes(),
+                );
+            }
+            for j in 0..2 {
+                b.extend_from_slice(
+                    format!(",{}", joint_flags[..nj].get(j).copied().unwrap_or(0)).as_bytes(),
                 );
             }
             b.push(b'\n');
@@ -836,6 +860,7 @@ mod tests {
             joints: &[],
             quats_6d: &q6,
             flags: &[0, 0, 0],
+            joint_flags: &[],
         })
         .unwrap();
         let text = String::from_utf8(w.finish().unwrap()).unwrap();
@@ -867,6 +892,7 @@ mod tests {
             joints: &[[0.25, 0.0, 0.0], [0.1, -0.2, 0.3]],
             quats_6d: &[[1.0, 0.0, 0.0, 0.0]],
             flags: &[16, 0],
+            joint_flags: &[264],
         })
         .unwrap();
         let text = String::from_utf8(w.finish().unwrap()).unwrap();
@@ -874,12 +900,13 @@ mod tests {
         assert_eq!(
             lines.next().unwrap(),
             "t,a.quat_w,a.quat_x,a.quat_y,a.quat_z,b.quat_w,b.quat_x,b.quat_y,b.quat_z,elbow.angle,hip.roll,hip.pitch,hip.yaw,\
-             a.quat6d_w,a.quat6d_x,a.quat6d_y,a.quat6d_z,b.quat6d_w,b.quat6d_x,b.quat6d_y,b.quat6d_z,a.flags,b.flags"
+             a.quat6d_w,a.quat6d_x,a.quat6d_y,a.quat6d_z,b.quat6d_w,b.quat6d_x,b.quat6d_y,b.quat6d_z,a.flags,b.flags,\
+             elbow.flags,hip.flags"
         );
         assert_eq!(
             lines.next().unwrap(),
             "0.500000,1.0000000,0.0000000,0.0000000,0.0000000,0.5000000,0.5000000,-0.5000000,0.5000000,0.2500000,0.1000000,-0.2000000,0.3000000,\
-             1.0000000,0.0000000,0.0000000,0.0000000,nan,nan,nan,nan,16,0"
+             1.0000000,0.0000000,0.0000000,0.0000000,nan,nan,nan,nan,16,0,264,0"
         );
     }
 }

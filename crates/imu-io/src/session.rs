@@ -527,6 +527,7 @@ pub struct Session {
     quats: Vec<[f32; 4]>,
     quats_6d: Vec<[f32; 4]>,
     joint_vals: Vec<[f32; 3]>,
+    joint_flags: Vec<u16>,
     flags: Vec<u16>,
     poses: Vec<Pose>,
     last_stats_t_ns: u64,
@@ -602,6 +603,7 @@ impl Session {
             quats: Vec::new(),
             quats_6d: Vec::new(),
             joint_vals: Vec::new(),
+            joint_flags: Vec::new(),
             flags: Vec::new(),
             poses: Vec::new(),
             last_stats_t_ns: 0,
@@ -874,6 +876,7 @@ impl Session {
         self.quats_6d = vec![[f32::NAN; 4]; n_seg];
         self.flags = vec![0; n_seg];
         self.joint_vals = vec![[f32::NAN; 3]; self.chain.spec.joint_count()];
+        self.joint_flags = vec![0; self.chain.spec.joint_count()];
         self.poses = vec![Pose::identity(); n_seg];
         if let Some(layout) = &self.csv_layout {
             self.gt_quat_sensor = layout
@@ -1400,8 +1403,15 @@ impl Session {
             };
         }
         let mut joint_msgs = Vec::new();
-        for (j, v) in self.joint_vals.iter_mut().enumerate() {
+        for (j, (v, jf)) in self
+            .joint_vals
+            .iter_mut()
+            .zip(&mut self.joint_flags)
+            .enumerate()
+        {
             let a = tr.joint_angles(j);
+            let flags = tr.joint_flags(j).map_or(0, |f| f.0);
+            *jf = flags;
             *v = match a {
                 Some(JointAngles::Hinge { angle_rad }) => [angle_rad, f32::NAN, f32::NAN],
                 Some(JointAngles::Spherical {
@@ -1418,7 +1428,6 @@ impl Session {
                     .joint(j)
                     .map(|x| x.name.as_str().to_string())
                     .unwrap_or_default();
-                let flags = tr.joint_flags(j).map_or(0, |f| f.0);
                 joint_msgs.push(match a {
                     Some(JointAngles::Spherical {
                         roll_rad,
@@ -1455,6 +1464,7 @@ impl Session {
                 joints: &self.joint_vals,
                 quats_6d: &self.quats_6d,
                 flags: &self.flags,
+                joint_flags: &self.joint_flags,
             })
             .map_err(|e| Error::Input {
                 path: "estimates output".into(),
