@@ -455,7 +455,10 @@ fn closed_pipe_is_success() {
 #[test]
 fn calibrate_writes_bias_and_axis_that_replay_accepts() {
     let d = tmp("calibrate");
-    // 3 s at rest with a constant gyro bias, then 2 s turning about the sensor's y axis.
+    // 3 s at rest with a constant gyro bias, then 2 s turning about the sensor's y axis. At
+    // 1.5 s the gyro x of `s` throws one spike of +100 °/s, as the thesis's modules do: the
+    // pipeline's median removes it, so it must not reach the calibration (before, `calibrate`
+    // read the raw samples and refused the rest: standard deviation 0.078 rad/s > 0.05).
     let bias = [0.02, -0.01, 0.005];
     let mut text = String::from(
         "# rate_hz: 100\nt,s.acc_x,s.acc_y,s.acc_z,s.gyr_x,s.gyr_y,s.gyr_z,p.acc_x,p.acc_y,p.acc_z,p.gyr_x,p.gyr_y,p.gyr_z\n",
@@ -467,9 +470,10 @@ fn calibrate_writes_bias_and_axis_that_replay_accepts() {
         // Turning about y by theta: gravity in the sensor frame is [-g sin theta, 0, g cos theta].
         let theta = (t - 3.0).max(0.0) * w;
         let (gx, gz) = (-9.81 * theta.sin(), 9.81 * theta.cos());
+        let spike = if k == 150 { 1.745 } else { 0.0 };
         text.push_str(&format!(
             "{t:.2},{gx},0,{gz},{},{},{},0,0,9.81,{},{},{}\n",
-            bias[0] + n,
+            bias[0] + n + spike,
             bias[1] + w - n,
             bias[2] + n,
             n,

@@ -57,6 +57,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     cfg.mcap_samples = false;
     cfg.calibration = None; // measure from scratch
     let axis_cfg = cfg.clone();
+    // What the pipeline's own calibrator collects (the GUI's and eval's): its median output
+    // before bias removal, so the spike a thesis module throws during the rest is the median's,
+    // not the calibration's. With no bias removed, that is the tick's `clean` sample.
+    cfg.lone_bias_from_filter = false;
+    for pc in std::iter::once(&mut cfg.pipeline).chain(cfg.module_pipelines.values_mut()) {
+        pc.bias_tracking = imu_core::pipeline::BiasTracking::Off;
+    }
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
     let mut calibrators: Vec<StaticCalibrator> = Vec::new();
     let mut moves: Vec<Vec<[f32; 3]>> = Vec::new();
@@ -73,13 +80,23 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                 moves.resize_with(n, Vec::new);
                 biases.resize(n, None);
             }
-            for s in tick.sensors.iter().filter(|s| s.updated) {
+            // (A stale record repeats the module's previous sample: not a new reading.)
+            let stale = |s: &&imu_io::session::SensorTick| {
+                s.clean.flags.contains(imu_core::SampleFlags::STALE)
+            };
+            for s in tick
+                .sensors
+                .iter()
+                .filter(|s| s.updated)
+                .filter(|s| !stale(s))
+            {
+                let c = &s.clean;
                 if t >= rest.0 && t <= rest.1 {
-                    calibrators[s.sensor].push(s.raw.t_us, s.raw.gyr_rad_s, s.raw.acc_m_s2);
+                    calibrators[s.sensor].push(c.t_us, c.gyr_rad_s, c.acc_m_s2);
                 }
                 if let Some((m0, m1)) = mv {
                     if t >= m0 && t <= m1 {
-                        moves[s.sensor].push(s.raw.gyr_rad_s);
+                        moves[s.sensor].push(c.gyr_rad_s);
                     }
                 }
             }
