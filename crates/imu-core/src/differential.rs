@@ -90,6 +90,12 @@ impl PlanarJoint {
         self.prev_rate_rad_s = Some(self.rate_rad_s(w_child_rad_s, w_parent_rad_s));
     }
 
+    /// The joint rate (rad/s) of the latest step or restart: what carries the angle forward
+    /// between samples (`None` before the first).
+    pub const fn latest_rate_rad_s(&self) -> Option<f32> {
+        self.prev_rate_rad_s
+    }
+
     /// The joint rotation about the child-frame axis for the current angle (child → parent when
     /// the zero pose is the identity).
     pub fn rotation(&self) -> UnitQuaternion<f32> {
@@ -148,6 +154,12 @@ impl SpatialJoint {
         self.q_pc.renormalize_fast();
         self.prev_w_rel_rad_s = Some(w_rel);
         w_rel
+    }
+
+    /// The relative rate (child frame, rad/s) of the latest step or restart: what carries the
+    /// rotation forward between samples (`None` before the first).
+    pub const fn latest_relative_rate_rad_s(&self) -> Option<Vector3<f32>> {
+        self.prev_w_rel_rad_s
     }
 
     /// [`step`](Self::step) for a parent that does not rotate (the world): the relative rate is

@@ -170,7 +170,8 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::chain::{ChainError, ChainSpec, JointMethod, Kind, MAX_LINKS};
 use crate::differential::{
-    Integration, PlanarJoint, SpatialJoint, axis_angle, euler_zyx, from_euler_zyx, twist_angle,
+    Integration, PlanarJoint, SpatialJoint, axis_angle, euler_zyx, exp_map, from_euler_zyx,
+    twist_angle,
 };
 use crate::fk::{self, FkError, Pose};
 use crate::gravity::{GravityGate, tilt_from_gravity};
@@ -1509,8 +1510,14 @@ impl Tracker {
     /// Composed world orientation of segment `i` (segment → world): the root's orientation
     /// composed down the path with the joint rotations, O(depth).
     fn segment_abs(&self, i: usize) -> UnitQuaternion<f32> {
+        self.segment_abs_at(i, None)
+    }
+
+    /// [`segment_abs`](Self::segment_abs) with every part carried forward to `t_us` (see
+    /// [`Tracker::sensor_quat_at`]); `None`: as of the parts' own latest samples.
+    fn segment_abs_at(&self, i: usize, t_us: Option<u64>) -> UnitQuaternion<f32> {
         if self.chain.parent_joint(i).is_none() {
-            return self.root_rotation(i);
+            return self.root_rotation_at(i, t_us);
         }
         let mut path = [0u8; MAX_LINKS];
         let mut len = 0;
@@ -1524,11 +1531,75 @@ impl Tracker {
             len += 1;
             seg = self.chain.joints()[j].parent;
         }
-        let mut q = self.root_rotation(seg);
+        let mut q = self.root_rotation_at(seg, t_us);
         for &j in path[..len].iter().rev() {
-            q *= self.joint_rotation_from_state(usize::from(j), &q);
+            let j = usize::from(j);
+            q *= if self.joints[j].ready {
+                self.joint_rotation_at(j, t_us)
+            } else {
+                self.joint_rotation_from_state(j, &q)
+            };
         }
         q
+    }
+
+    /// How far (s) the state of `sensor`'s latest sample may be carried forward to `t_us`: the
+    /// time since that sample when it is within 1.5 of the sensor's latest sample interval (the
+    /// offset between modules sampling on their own clocks), else 0 (no time, a gap, or a
+    /// sensor that stopped: its state is held).
+    fn carry_s(&self, sensor: usize, t_us: Option<u64>) -> f32 {
+        let s = &self.sensors[sensor];
+        match (t_us, s.last_t_us, s.prev) {
+            (Some(t), Some(last), Some((prev, _))) if t > last && last > prev => {
+                let dt = (t - last) as f32 * 1e-6;
+                if dt <= 1.5 * ((last - prev) as f32 * 1e-6) {
+                    dt
+                } else {
+                    0.0
+                }
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// [`root_rotation`](Self::root_rotation) carried forward to `t_us` with the root's latest
+    /// rate (segment frame; a filter's bias estimate removed when the filter is the source).
+    fn root_rotation_at(&self, i: usize, t_us: Option<u64>) -> UnitQuaternion<f32> {
+        let q = self.root_rotation(i);
+        let dt = self.carry_s(i, t_us);
+        if dt == 0.0 {
+            return q;
+        }
+        let s = &self.sensors[i];
+        let mut w = s.w_seg;
+        if let (Some(o), true) = (&s.ori, self.root_uses_filter(i)) {
+            w -= self.chain.segments()[i].mount * Vector3::from(o.bias_rad_s);
+        }
+        q * exp_map(&(w * dt))
+    }
+
+    /// Joint `j`'s rotation carried forward from its child's latest sample to `t_us` with the
+    /// latest relative rate of the differential methods (planar, fused, spatial); the
+    /// filter-based methods are not carried.
+    fn joint_rotation_at(&self, j: usize, t_us: Option<u64>) -> UnitQuaternion<f32> {
+        let base = self.joint_rotation_now(j);
+        let st = &self.joints[j];
+        let dt = self.carry_s(self.chain.joints()[j].child, t_us);
+        if !st.ready || dt == 0.0 {
+            return base;
+        }
+        match st.active {
+            ActiveMethod::ThesisPlanar | ActiveMethod::Fused => match st.planar.latest_rate_rad_s()
+            {
+                Some(r) => base * axis_angle(&st.planar.axis_child, r * dt),
+                None => base,
+            },
+            ActiveMethod::ThesisSpatial => match st.spatial.latest_relative_rate_rad_s() {
+                Some(w) => base * exp_map(&(w * dt)),
+                None => base,
+            },
+            ActiveMethod::Orientation | ActiveMethod::Constrained => base,
+        }
     }
 
     /// World orientation of every segment and rotation of every joint, O(n).
@@ -1756,17 +1827,54 @@ impl Tracker {
         self.joint_rotation_from_state(j, &self.segment_abs(p))
     }
 
-    fn hinge_angle(&self, j: usize) -> Option<f32> {
+    fn hinge_angle(&self, j: usize, t_us: Option<u64>) -> Option<f32> {
         let joint = self.chain.joint(j)?;
         let st = &self.joints[j];
         match joint.kind {
             Kind::Hinge { axis: Some(a) } => Some(match st.active {
-                ActiveMethod::ThesisPlanar | ActiveMethod::Fused => st.planar.angle_rad,
+                ActiveMethod::ThesisPlanar | ActiveMethod::Fused => {
+                    let dt = self.carry_s(joint.child, t_us);
+                    match st.planar.latest_rate_rad_s() {
+                        Some(r) if st.ready && dt > 0.0 => st.planar.angle_rad + r * dt,
+                        _ => st.planar.angle_rad,
+                    }
+                }
                 _ => twist_angle(&(st.q_zero.inverse() * self.joint_rotation_now(j)), &a),
             }),
             Kind::Hinge { axis: None } => Some(f32::NAN),
             Kind::Spherical => None,
         }
+    }
+
+    /// Sensor `i`'s orientation at `t_us`, sensor → world, `[w, x, y, z]`.
+    ///
+    /// [`sensor_quat`](Self::sensor_quat) is as of the latest samples of the sensors it is built
+    /// from; on a network whose modules sample on their own clocks, an output row's time is
+    /// another module's sample time, up to one period later. Here every part is carried forward
+    /// from its own latest sample to `t_us` with its latest rate: a root with its own rate, a
+    /// joint of the differential methods (planar, fused, spatial) with its relative rate, each
+    /// only within 1.5 of its sensor's latest sample interval (after a gap, or for a sensor that
+    /// stopped, the state is held). The filter-based joint methods are not carried. At a time
+    /// no later than the samples involved it is `sensor_quat`.
+    pub fn sensor_quat_at(&self, i: usize, t_us: u64) -> Option<[f32; 4]> {
+        let seg = self.chain.segment(i)?;
+        if self.chain.is_root(i) && self.carry_s(i, Some(t_us)) == 0.0 {
+            return self.sensor_quat(i);
+        }
+        Some(to_array(&(self.segment_abs_at(i, Some(t_us)) * seg.mount)))
+    }
+
+    /// Sensor `i`'s heading-free (6D) filter orientation at `t_us`, sensor → world: the filter's
+    /// `quat_6d` carried forward with the sensor's latest rate, as in
+    /// [`sensor_quat_at`](Self::sensor_quat_at). `None` without a filter output.
+    pub fn sensor_quat_6d_at(&self, i: usize, t_us: u64) -> Option<[f32; 4]> {
+        let o = self.filter_output(i)?;
+        let dt = self.carry_s(i, Some(t_us));
+        if dt == 0.0 {
+            return Some(o.quat_6d);
+        }
+        let w = self.sensors[i].w_sensor - Vector3::from(o.bias_rad_s);
+        Some(to_array(&(from_array(&o.quat_6d) * exp_map(&(w * dt)))))
     }
 
     /// Sensor `i`'s orientation, sensor → world, `[w, x, y, z]`.
@@ -1802,13 +1910,23 @@ impl Tracker {
 
     /// Joint `j`'s angles (hinge: rad, `NAN` while the axis is unknown; spherical: Z-Y-X rad).
     pub fn joint_angles(&self, j: usize) -> Option<JointAngles> {
+        self.joint_angles_carried(j, None)
+    }
+
+    /// Joint `j`'s angles at `t_us`: carried forward from the child's latest sample with the
+    /// latest relative rate, as [`sensor_quat_at`](Self::sensor_quat_at) describes.
+    pub fn joint_angles_at(&self, j: usize, t_us: u64) -> Option<JointAngles> {
+        self.joint_angles_carried(j, Some(t_us))
+    }
+
+    fn joint_angles_carried(&self, j: usize, t_us: Option<u64>) -> Option<JointAngles> {
         let joint = self.chain.joint(j)?;
         Some(match joint.kind {
             Kind::Hinge { .. } => JointAngles::Hinge {
-                angle_rad: self.hinge_angle(j)?,
+                angle_rad: self.hinge_angle(j, t_us)?,
             },
             Kind::Spherical => {
-                let (roll_rad, pitch_rad, yaw_rad) = euler_zyx(&self.joint_rotation_now(j));
+                let (roll_rad, pitch_rad, yaw_rad) = euler_zyx(&self.joint_rotation_at(j, t_us));
                 JointAngles::Spherical {
                     roll_rad,
                     pitch_rad,

@@ -331,6 +331,85 @@ fn asynchronous_sensors_use_the_latest_parent_state() {
     );
 }
 
+/// Two modules on their own clocks (both 100 Hz, the child 5 ms after the parent): at the
+/// parent's sample times the hinge angle of the child's latest sample is 5 ms old. Carried
+/// forward to the row's time (`joint_angles_at`, `sensor_quat_at`) it is the angle and the
+/// orientation at that time; past 1.5 sample intervals nothing is carried (held).
+#[test]
+fn outputs_carried_to_a_later_time_match_the_motion_there() {
+    let mut rng = Rng(3);
+    let m = knee_motion(&mut rng);
+    let mounts = [UnitQuaternion::identity(); 2];
+    let chain = hinge_chain(Some([0.0, 1.0, 0.0]), None);
+    let cfg = TrackerConfig {
+        integration: Integration::Heun,
+        ..TrackerConfig::thesis()
+    };
+    let mut tr = Tracker::new(&chain, &cfg).unwrap();
+    let q = m.absolute(0.0)[0];
+    tr.set_sensor_orientation(0, [q.w as f32, q.i as f32, q.j as f32, q.k as f32])
+        .unwrap();
+    let off = 5_000u64;
+    let angle_at = |t_us: u64| {
+        let Traj::Hinge { angle, .. } = &m.joints[0] else {
+            unreachable!()
+        };
+        angle.at(t_us as f64 * 1e-6) - angle.at(off as f64 * 1e-6)
+    };
+    let hinge = |a: Option<JointAngles>| match a {
+        Some(JointAngles::Hinge { angle_rad }) => f64::from(angle_rad),
+        other => panic!("{other:?}"),
+    };
+    let quat_err = |q: [f32; 4], t_us: u64| {
+        let truth = m.absolute(t_us as f64 * 1e-6)[0];
+        let est = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            f64::from(q[0]),
+            f64::from(q[1]),
+            f64::from(q[2]),
+            f64::from(q[3]),
+        ));
+        est.angle_to(&truth)
+    };
+    let (mut held_joint, mut carried_joint) = (0.0f64, 0.0f64);
+    let (mut held_root, mut carried_root) = (0.0f64, 0.0f64);
+    for k in 0..1000u64 {
+        let tp = k * 10_000;
+        tr.update(0, &samples(&m, &mounts, tp)[0]).unwrap();
+        let tc = tp + off;
+        if k > 10 {
+            // The parent's row: the child's state is 5 ms old.
+            let truth = angle_at(tp);
+            held_joint = held_joint.max((hinge(tr.joint_angles(0)) - truth).abs());
+            carried_joint = carried_joint.max((hinge(tr.joint_angles_at(0, tp)) - truth).abs());
+        }
+        tr.update(1, &samples(&m, &mounts, tc)[1]).unwrap();
+        if k > 10 {
+            // The child's row: the root's state is 5 ms old.
+            held_root = held_root.max(quat_err(tr.sensor_quat(0).unwrap(), tc));
+            carried_root = carried_root.max(quat_err(tr.sensor_quat_at(0, tc).unwrap(), tc));
+            // At the sensor's own time nothing changes; beyond 1.5 intervals nothing is carried.
+            // (The child's own orientation at its own time still carries the root part.)
+            assert_eq!(tr.joint_angles_at(0, tc), tr.joint_angles(0));
+            assert_eq!(tr.sensor_quat_at(0, tp + 16_000), tr.sensor_quat(0));
+            assert_eq!(tr.joint_angles_at(0, tc + 16_000), tr.joint_angles(0));
+        }
+    }
+    eprintln!(
+        "worst over 10 s: hinge held {held_joint:.2e} carried {carried_joint:.2e} rad; \
+         root held {held_root:.2e} carried {carried_root:.2e} rad"
+    );
+    assert!(held_joint > 5e-3, "the held angle lags: {held_joint}");
+    assert!(
+        carried_joint < 0.05 * held_joint,
+        "{carried_joint} vs {held_joint}"
+    );
+    assert!(held_root > 2e-3, "the held root lags: {held_root}");
+    assert!(
+        carried_root < 0.05 * held_root,
+        "{carried_root} vs {held_root}"
+    );
+}
+
 fn async_run(off: u64, per: u64) -> f64 {
     // Parent at 100 Hz, child at 137 Hz, offset clocks: the parent's rate is interpolated to
     // the child's sample times.

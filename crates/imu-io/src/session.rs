@@ -1386,19 +1386,21 @@ impl Session {
         let Some(tr) = self.tracker.as_ref() else {
             return Ok(());
         };
-        // One pass over the segments, asking the tracker once whether each has started.
+        // One pass over the segments, asking the tracker once whether each has started. The
+        // estimates are the row's, at `t_us`: a sensor whose latest sample is older (modules on
+        // their own clocks) is carried forward to it (`Tracker::sensor_quat_at`).
         for (seg, (q, q6)) in self.quats.iter_mut().zip(&mut self.quats_6d).enumerate() {
             let started = tr.sensor_started(seg);
             *q = if started {
-                tr.sensor_quat(seg).unwrap_or([f32::NAN; 4])
+                tr.sensor_quat_at(seg, t_us).unwrap_or([f32::NAN; 4])
             } else {
                 [f32::NAN; 4]
             };
             if let Some(f) = self.flags.get_mut(seg) {
                 *f = tr.sensor_flags(seg).map_or(0, |f| f.0);
             }
-            *q6 = match tr.filter_output(seg) {
-                Some(o) if started => o.quat_6d,
+            *q6 = match tr.sensor_quat_6d_at(seg, t_us) {
+                Some(q6) if started => q6,
                 _ => [f32::NAN; 4],
             };
         }
@@ -1409,7 +1411,7 @@ impl Session {
             .zip(&mut self.joint_flags)
             .enumerate()
         {
-            let a = tr.joint_angles(j);
+            let a = tr.joint_angles_at(j, t_us);
             let flags = tr.joint_flags(j).map_or(0, |f| f.0);
             *jf = flags;
             *v = match a {
@@ -1547,7 +1549,7 @@ impl Session {
                 .filter_map(|j| {
                     Some(JointTick {
                         joint: j,
-                        angles: tr.joint_angles(j)?,
+                        angles: tr.joint_angles_at(j, t_us)?,
                         flags: tr.joint_flags(j).map_or(0, |f| f.0),
                     })
                 })
@@ -1570,6 +1572,15 @@ impl Session {
         if self.errors.movement_mask && row.movement != Some(true) {
             return;
         }
+        // Scored at the row's time, as its estimates row was written (a row without samples:
+        // the estimates as they stand).
+        let t_us = row
+            .samples
+            .iter()
+            .flatten()
+            .map(|s| s.t_us)
+            .max()
+            .unwrap_or(0);
         let mut k = 0;
         for (gi, seg) in self.gt_quat_sensor.iter().enumerate() {
             let Some(seg) = *seg else { continue };
@@ -1581,7 +1592,7 @@ impl Session {
             ) else {
                 continue;
             };
-            let Some(est) = tr.sensor_quat(seg) else {
+            let Some(est) = tr.sensor_quat_at(seg, t_us) else {
                 continue;
             };
             if est.iter().any(|v| !v.is_finite()) {
@@ -1602,7 +1613,7 @@ impl Session {
             let Some(gt) = row.gt_joint_rad.get(gi).copied().flatten() else {
                 continue;
             };
-            if let Some(JointAngles::Hinge { angle_rad }) = tr.joint_angles(j) {
+            if let Some(JointAngles::Hinge { angle_rad }) = tr.joint_angles_at(j, t_us) {
                 if angle_rad.is_finite() {
                     let d = f64::from(angle_rad) - f64::from(gt);
                     let e = &mut self.errors.joints[entry];
