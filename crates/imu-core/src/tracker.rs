@@ -1857,10 +1857,15 @@ impl Tracker {
     /// stopped, the state is held). The filter-based joint methods are not carried. At a time
     /// no later than the samples involved it is `sensor_quat`.
     pub fn sensor_quat_at(&self, i: usize, t_us: u64) -> Option<[f32; 4]> {
-        let seg = self.chain.segment(i)?;
-        if self.chain.is_root(i) && self.carry_s(i, Some(t_us)) == 0.0 {
+        // A root sampled at `t_us` (or later) has nothing to carry: the common case, first.
+        let current = self
+            .sensors
+            .get(i)
+            .is_some_and(|s| s.last_t_us.is_some_and(|l| l >= t_us));
+        if current && self.chain.is_root(i) {
             return self.sensor_quat(i);
         }
+        let seg = self.chain.segment(i)?;
         Some(to_array(&(self.segment_abs_at(i, Some(t_us)) * seg.mount)))
     }
 
@@ -1869,7 +1874,10 @@ impl Tracker {
     /// [`sensor_quat_at`](Self::sensor_quat_at). `None` without a filter output.
     pub fn sensor_quat_6d_at(&self, i: usize, t_us: u64) -> Option<[f32; 4]> {
         let o = self.filter_output(i)?;
-        let dt = self.carry_s(i, Some(t_us));
+        let dt = match self.sensors[i].last_t_us {
+            Some(l) if l >= t_us => 0.0,
+            _ => self.carry_s(i, Some(t_us)),
+        };
         if dt == 0.0 {
             return Some(o.quat_6d);
         }
