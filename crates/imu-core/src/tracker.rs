@@ -1609,16 +1609,32 @@ impl Tracker {
         [UnitQuaternion<f32>; MAX_LINKS],
         [UnitQuaternion<f32>; MAX_LINKS],
     ) {
+        self.all_rotations_at(None)
+    }
+
+    /// [`all_rotations`](Self::all_rotations) with every part carried forward to `t_us` (see
+    /// [`Tracker::sensor_quat_at`]).
+    fn all_rotations_at(
+        &self,
+        t_us: Option<u64>,
+    ) -> (
+        [UnitQuaternion<f32>; MAX_LINKS],
+        [UnitQuaternion<f32>; MAX_LINKS],
+    ) {
         let mut abs = [UnitQuaternion::identity(); MAX_LINKS];
         let mut rel = [UnitQuaternion::identity(); MAX_LINKS];
         for (i, a) in abs.iter_mut().enumerate().take(self.chain.segment_count()) {
             if self.chain.is_root(i) {
-                *a = self.root_rotation(i);
+                *a = self.root_rotation_at(i, t_us);
             }
         }
         for j in self.chain.joint_order() {
             let joint = &self.chain.joints()[j];
-            rel[j] = self.joint_rotation_from_state(j, &abs[joint.parent]);
+            rel[j] = if self.joints[j].ready {
+                self.joint_rotation_at(j, t_us)
+            } else {
+                self.joint_rotation_from_state(j, &abs[joint.parent])
+            };
             abs[joint.child] = abs[joint.parent] * rel[j];
         }
         (abs, rel)
@@ -1989,6 +2005,13 @@ impl Tracker {
     /// (forward kinematics; roots at the world origin).
     pub fn segment_poses(&self, poses: &mut [Pose]) -> Result<(), FkError> {
         let (abs, rel) = self.all_rotations();
+        fk::forward(&self.chain, &abs, &rel, poses)
+    }
+
+    /// [`segment_poses`](Self::segment_poses) at `t_us`: every root and joint carried forward
+    /// from its own latest sample, as [`sensor_quat_at`](Self::sensor_quat_at) describes.
+    pub fn segment_poses_at(&self, poses: &mut [Pose], t_us: u64) -> Result<(), FkError> {
+        let (abs, rel) = self.all_rotations_at(Some(t_us));
         fk::forward(&self.chain, &abs, &rel, poses)
     }
 

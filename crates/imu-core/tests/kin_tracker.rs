@@ -388,6 +388,16 @@ fn outputs_carried_to_a_later_time_match_the_motion_there() {
             held_root = held_root.max(quat_err(tr.sensor_quat(0).unwrap(), tc));
             carried_root = carried_root.max(quat_err(tr.sensor_quat_at(0, tc).unwrap(), tc));
             // At the sensor's own time nothing changes; beyond 1.5 intervals nothing is carried.
+            // The poses at that time are the carried orientations (identity mounts).
+            let mut poses = [imu_core::fk::Pose::identity(); 2];
+            tr.segment_poses_at(&mut poses, tc).unwrap();
+            for (i, pose) in poses.iter().enumerate() {
+                let q = tr.sensor_quat_at(i, tc).unwrap();
+                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    q[0], q[1], q[2], q[3],
+                ));
+                assert!(pose.rotation.angle_to(&q) < 1e-5, "segment {i}");
+            }
             // (The child's own orientation at its own time still carries the root part.)
             assert_eq!(tr.joint_angles_at(0, tc), tr.joint_angles(0));
             assert_eq!(tr.sensor_quat_at(0, tp + 16_000), tr.sensor_quat(0));

@@ -1458,7 +1458,7 @@ impl Session {
         }
         // Poses (forward kinematics) feed only MCAP transforms and ticks.
         let poses_ok = (self.mcap.is_some() || self.cfg.collect_ticks)
-            && tr.segment_poses(&mut self.poses).is_ok();
+            && tr.segment_poses_at(&mut self.poses, t_us).is_ok();
         if let Some(w) = &mut self.csv {
             w.write_row(&EstimateRow {
                 t_s,
