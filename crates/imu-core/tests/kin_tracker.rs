@@ -317,6 +317,22 @@ fn estimated_hinge_axis_feeds_the_tracker() {
     ));
 }
 
+/// The knee motion of seed 3 with identity mounts, and a thesis tracker (Heun integration) of
+/// the y hinge whose root starts at the true orientation.
+fn thesis_knee() -> (Motion, [UnitQuaternion<f64>; 2], Tracker) {
+    let m = knee_motion(&mut Rng(3));
+    let chain = hinge_chain(Some([0.0, 1.0, 0.0]), None);
+    let cfg = TrackerConfig {
+        integration: Integration::Heun,
+        ..TrackerConfig::thesis()
+    };
+    let mut tr = Tracker::new(&chain, &cfg).unwrap();
+    let q = m.absolute(0.0)[0];
+    tr.set_sensor_orientation(0, [q.w as f32, q.i as f32, q.j as f32, q.k as f32])
+        .unwrap();
+    (m, [UnitQuaternion::identity(); 2], tr)
+}
+
 #[test]
 fn asynchronous_sensors_use_the_latest_parent_state() {
     let sync = async_run(0, 10_000);
@@ -337,18 +353,7 @@ fn asynchronous_sensors_use_the_latest_parent_state() {
 /// orientation at that time; past 1.5 sample intervals nothing is carried (held).
 #[test]
 fn outputs_carried_to_a_later_time_match_the_motion_there() {
-    let mut rng = Rng(3);
-    let m = knee_motion(&mut rng);
-    let mounts = [UnitQuaternion::identity(); 2];
-    let chain = hinge_chain(Some([0.0, 1.0, 0.0]), None);
-    let cfg = TrackerConfig {
-        integration: Integration::Heun,
-        ..TrackerConfig::thesis()
-    };
-    let mut tr = Tracker::new(&chain, &cfg).unwrap();
-    let q = m.absolute(0.0)[0];
-    tr.set_sensor_orientation(0, [q.w as f32, q.i as f32, q.j as f32, q.k as f32])
-        .unwrap();
+    let (m, mounts, mut tr) = thesis_knee();
     let off = 5_000u64;
     let angle_at = |t_us: u64| {
         let Traj::Hinge { angle, .. } = &m.joints[0] else {
@@ -423,19 +428,7 @@ fn outputs_carried_to_a_later_time_match_the_motion_there() {
 fn async_run(off: u64, per: u64) -> f64 {
     // Parent at 100 Hz, child at 137 Hz, offset clocks: the parent's rate is interpolated to
     // the child's sample times.
-    let mut rng = Rng(3);
-    let m = knee_motion(&mut rng);
-    let mounts = [UnitQuaternion::identity(); 2];
-    let chain = hinge_chain(Some([0.0, 1.0, 0.0]), None);
-    let cfg = TrackerConfig {
-        integration: Integration::Heun,
-        ..TrackerConfig::thesis()
-    };
-    let mut tr = Tracker::new(&chain, &cfg).unwrap();
-    let abs0 = m.absolute(0.0);
-    let q = abs0[0];
-    tr.set_sensor_orientation(0, [q.w as f32, q.i as f32, q.j as f32, q.k as f32])
-        .unwrap();
+    let (m, mounts, mut tr) = thesis_knee();
     let (mut tp, mut tc) = (0u64, off);
     let mut worst = 0.0f64;
     while tc < 10_000_000 {

@@ -215,10 +215,7 @@ impl fmt::Display for Error {
                 byte_offset,
                 source,
             } => {
-                write!(f, "{}", path.display())?;
-                if let Some(line) = line {
-                    write!(f, ":{line}")?;
-                }
+                write_place(f, path, *line)?;
                 if let Some(b) = byte_offset {
                     write!(f, " (byte {b})")?;
                 }
@@ -239,10 +236,7 @@ impl fmt::Display for Error {
                 key,
                 message,
             } => {
-                write!(f, "{}", path.display())?;
-                if let Some(line) = line {
-                    write!(f, ":{line}")?;
-                }
+                write_place(f, path, *line)?;
                 if key.is_empty() {
                     write!(f, ": {message}")
                 } else {
@@ -312,5 +306,18 @@ pub(crate) fn io_err(
         path: path.to_path_buf(),
         action,
         source,
+    }
+}
+
+/// `path` or `path:line`, the start of a message about a place in a file.
+fn write_place(
+    f: &mut std::fmt::Formatter<'_>,
+    path: &std::path::Path,
+    line: Option<u64>,
+) -> std::fmt::Result {
+    write!(f, "{}", path.display())?;
+    match line {
+        Some(line) => write!(f, ":{line}"),
+        None => Ok(()),
     }
 }
