@@ -113,7 +113,13 @@
 //!     `tests/kin_fused_real.rs`): knee1 fused −35…110° (constrained −28…95°, differential
 //!     −89…84°), RMS distance from the constrained angle 12.4° vs the differential's 33.8°
 //!     (last 10 s: 15.2° vs 51.9°); knee2 fused −20…118° (constrained −20…107°, differential
-//!     0…175°), 9.2° vs 70.2° (7.4° vs 107°).
+//!     0…175°), 9.2° vs 70.2° (7.4° vs 107°). Against an outside filter
+//!     (`scripts/knee_axis_check.py`, VQF on both sensors, on the CLI's knee1 replay): the fused
+//!     angle is 12.7° RMS from the twist of VQF-9D's relative rotation (our own 6D filters agree
+//!     with VQF-6D's to 1.1°), and the gyro-only fit's femur-side axis lies a median 19.3° from
+//!     the one VQF-9D's orientations imply; the pure differential angle with that implied axis
+//!     stays within 4.1° of VQF-9D's twist over the first 10 s (14.9° with the fitted axis). A
+//!     lead, not a verdict (no ground truth, a soft hinge): the axis pair is the suspect.
 //!   - τ: the simulated robot chains prefer 20–40 s by a few hundredths of a degree, the human
 //!     knee (a soft, imperfect hinge on which the differential rate drifts fast) prefers seconds
 //!     (RMS from the constrained angle 6.2 / 10.4 / 12.4 / 14.9 / 20.2° for τ = 2 / 5 / 10 / 20 /
