@@ -82,10 +82,7 @@ fn main() -> Res<()> {
     let pairs: Vec<GyroPair> = p
         .iter()
         .zip(&c)
-        .map(|(a, b)| GyroPair {
-            parent_rad_s: a.gyr_rad_s,
-            child_rad_s: b.gyr_rad_s,
-        })
+        .map(|(a, b)| GyroPair::rates(a.gyr_rad_s, b.gyr_rad_s).with_acc(a.acc_m_s2, b.acc_m_s2))
         .collect();
     let fit = estimate_hinge_axes(&pairs, &HingeParams::default())
         .map_err(|e| format!("axis estimation: {e}"))?;

@@ -109,21 +109,21 @@
 //!   - `imu-cli eval --scenario all` (seed 1, best RMSE/max °) after the switch: FANUC exp. 1–5
 //!     0.033/0.11, 0.071/0.14, 0.134/0.31, 0.058/0.12, 0.122/0.23 (unchanged: 2-axis gyros),
 //!     chain5 0.887/2.97 (was 0.919/2.20), human-arm 1.93/4.19.
-//!   - real Movella DOT knee logs (no ground truth, axis from [`crate::calib::hinge`],
-//!     `tests/kin_fused_real.rs`): knee1 fused −35…110° (constrained −28…95°, differential
-//!     −89…84°), RMS distance from the constrained angle 12.4° vs the differential's 33.8°
-//!     (last 10 s: 15.2° vs 51.9°); knee2 fused −20…118° (constrained −20…107°, differential
-//!     0…175°), 9.2° vs 70.2° (7.4° vs 107°). Against an outside filter
-//!     (`scripts/knee_axis_check.py`, VQF on both sensors, on the CLI's knee1 replay): the fused
-//!     angle is 12.7° RMS from the twist of VQF-9D's relative rotation (our own 6D filters agree
-//!     with VQF-6D's to 1.1°), and the gyro-only fit's femur-side axis lies a median 19.3° from
-//!     the one VQF-9D's orientations imply; the pure differential angle with that implied axis
-//!     stays within 4.1° of VQF-9D's twist over the first 10 s (14.9° with the fitted axis). A
-//!     lead, not a verdict (no ground truth, a soft hinge): the axis pair is the suspect.
+//!   - real Movella DOT knee logs (no ground truth, axes from [`crate::calib::hinge`] with its
+//!     inclination term, `tests/kin_fused_real.rs`): knee1 fused −21.6…103.1° (constrained
+//!     −23.6…95.4°, differential −14.8…163.1°), RMS distance from the constrained angle 4.7° vs
+//!     the differential's 36.1° (last 10 s: 7.2° vs 69.1°); knee2 fused −25.5…112.8°
+//!     (constrained −15.2…106.1°, differential −5.0…130.2°), 7.7° vs 28.5° (8.8° vs 28.0°).
+//!     With the gyro-only axes (before the inclination term) they were 12.4° and 9.2°. Against an
+//!     outside filter (`scripts/knee_axis_check.py`, VQF on both sensors, on the CLI's replays):
+//!     knee1's fused angle is 5.3° RMS from the twist of VQF-9D's relative rotation and 3.7°
+//!     from VQF-6D's (gyro-only axes: 12.7° and 13.9°); knee2's 7.7° from VQF-6D's (9.8°; its
+//!     magnetometers disagree, VQF-6D vs 9D 24°). Our own 6D filters agree with VQF-6D's twist
+//!     to 1.1°.
 //!   - τ: the simulated robot chains prefer 20–40 s by a few hundredths of a degree, the human
-//!     knee (a soft, imperfect hinge on which the differential rate drifts fast) prefers seconds
-//!     (RMS from the constrained angle 6.2 / 10.4 / 12.4 / 14.9 / 20.2° for τ = 2 / 5 / 10 / 20 /
-//!     40 s); 10 s is the default. Gating the correction off while a filter reports an
+//!     knee (a soft, imperfect hinge on which the differential rate drifts fast) preferred seconds
+//!     with the gyro-only axes (RMS from the constrained angle 6.2 / 10.4 / 12.4 / 14.9 / 20.2°
+//!     for τ = 2 / 5 / 10 / 20 / 40 s); 10 s is the default. Gating the correction off while a filter reports an
 //!     accelerometer disturbance was tried and rejected (it starved the correction on the knee).
 //!
 //!   Cost: `fused` runs the orientation filter on both sensors of every hinge plus the joint

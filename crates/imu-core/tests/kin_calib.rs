@@ -202,7 +202,8 @@ fn general_matrix_needs_three_axes_and_recovers_coupling() {
     ));
 }
 
-/// Rate pairs of a hinge between two sensors with random mounts, parent moving as `root`.
+/// Rate pairs (with both sensors' specific forces: gravity, no lever arms) of a hinge between
+/// two sensors with random mounts, parent moving as `root`.
 fn hinge_pairs(
     rng: &mut Rng,
     root: Traj,
@@ -222,16 +223,24 @@ fn hinge_pairs(
     };
     let mut pairs = Vec::new();
     let rate_hz = 100.0;
+    // Accelerometer noise from its own generator: the rate data stay those of the gyro-only fit.
+    let mut acc_rng = Rng(rng.0 ^ 0xACC);
     for k in 0..(seconds * rate_hz) as usize {
         let t = k as f64 / rate_hz;
         let w = motion.body_rates(t);
         let mut n = || Vector3::new(rng.normal(), rng.normal(), rng.normal()) * noise_rad_s;
         let w1 = m1.inverse_transform_vector(&w[0]) + n();
         let w2 = m2.inverse_transform_vector(&w[1]) + n();
-        pairs.push(GyroPair {
-            parent_rad_s: [w1.x as f32, w1.y as f32, w1.z as f32],
-            child_rad_s: [w2.x as f32, w2.y as f32, w2.z as f32],
-        });
+        // Gravity's specific force in each sensor frame, with accelerometer noise.
+        let abs = motion.absolute(t);
+        let up = Vector3::z() * 9.80665;
+        let mut an = || {
+            Vector3::new(acc_rng.normal(), acc_rng.normal(), acc_rng.normal()) * (2.5 * noise_rad_s)
+        };
+        let a1 = (abs[0] * m1).inverse_transform_vector(&up) + an();
+        let a2 = (abs[1] * m2).inverse_transform_vector(&up) + an();
+        let f = |v: Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        pairs.push(GyroPair::rates(f(w1), f(w2)).with_acc(f(a1), f(a2)));
     }
     // Zero pose identity: the axis is the same in both segment frames.
     (
@@ -323,10 +332,7 @@ fn spherical_joint_is_a_poor_hinge_fit() {
 
 #[test]
 fn too_few_samples_is_an_error() {
-    let pairs = [GyroPair {
-        parent_rad_s: [0.0; 3],
-        child_rad_s: [0.0; 3],
-    }; 100];
+    let pairs = [GyroPair::rates([0.0; 3], [0.0; 3]); 100];
     assert!(matches!(
         estimate_hinge_axes(&pairs, &HingeParams::default()),
         Err(CalibError::TooFewSamples { got: 0, .. })

@@ -105,10 +105,14 @@ fn movella_knee_fused_angle_is_plausible_and_follows_the_drift_free_estimate() {
              (last 10 s {thesis_vs_c_tail:.2}°)",
             rows.len()
         );
-        // A knee flexes through well under 180°: the fused angle stays in a physiological
-        // span, narrower than the drifting differential angle's.
+        // A knee flexes through well under 180°: the fused angle stays in a physiological span.
         assert!(hi - lo < 160.0, "{file}: fused span {lo}°..{hi}°");
-        assert!(hi - lo <= thi - tlo, "{file}: fused span {lo}°..{hi}°");
+        // With the hinge fit's inclination term the two estimates agree within 9° RMS (the
+        // gyro-only axes gave 12.4° on knee1 and 9.2° on knee2).
+        assert!(
+            fused_vs_c < 9.0,
+            "{file}: fused {fused_vs_c}° from the constrained angle"
+        );
         // It follows the drift-free estimate much more closely than the differential method,
         // over the run and at its end (where drift has accumulated). (Without ground truth the
         // constrained estimate is a reference, not the truth: the rest of the difference is

@@ -103,3 +103,41 @@ fn movella_knee_calibrated_axes_make_the_planar_method_independent_of_the_start(
     );
     assert!(worst.to_degrees() < 1.0, "{}°", worst.to_degrees());
 }
+
+/// The inclination term of the hinge fit (`HingeParams::gravity_weight`) fixes the direction
+/// the gyro-only cost leaves nearly free on a soft hinge. Independent reference: the femur-side
+/// axis that VQF's magnetometer-referenced (9D) orientations of the two sensors imply,
+/// `R_femurᵀ·R_tibia·j_tibia` averaged over knee1 — [0.110, 0.986, −0.122], printed by
+/// `scripts/knee_axis_check.py` (python `vqf` 2.x; its 6D orientations give the same axis to
+/// 1.3°). (Our own 9D filter rejects this log's normalised magnetometer as disturbed, so its
+/// headings cannot serve.)
+#[test]
+fn movella_knee1_parent_axis_agrees_with_the_magnetometer_referenced_orientations() {
+    use nalgebra::Vector3;
+    let Some((_, path)) = logs(&KNEE_LOGS[..1]).pop() else {
+        return;
+    };
+    let pairs = gyro_pairs(&knee_rows(&path));
+    let with_gravity = estimate_hinge_axes(&pairs, &HingeParams::default()).unwrap();
+    let rates_only = estimate_hinge_axes(
+        &pairs,
+        &HingeParams {
+            gravity_weight: 0.0,
+            ..HingeParams::default()
+        },
+    )
+    .unwrap();
+    let reference = Vector3::new(0.110f32, 0.986, -0.122).normalize();
+    let off_deg = |fit: &imu_core::calib::hinge::HingeAxisFit| {
+        let jp = Vector3::from(fit.axis_parent);
+        libm::acosf(jp.dot(&reference).abs().min(1.0)).to_degrees()
+    };
+    let (g, r) = (off_deg(&with_gravity), off_deg(&rates_only));
+    eprintln!(
+        "knee1 femur-side axis vs VQF-9D's implied one: with the inclination term {:?} {g:.1}°, \
+         rates only {:?} {r:.1}°",
+        with_gravity.axis_parent, rates_only.axis_parent
+    );
+    assert!(g < 3.0 && r > 10.0, "with gravity {g}°, rates only {r}°");
+    assert_eq!(with_gravity.verdict, HingeVerdict::Reliable);
+}

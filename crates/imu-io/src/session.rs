@@ -211,7 +211,6 @@ struct AxisCollector {
     parent_sensor: usize,
     child_sensor: usize,
     pairs: Vec<GyroPair>,
-    accs: Vec<([f32; 3], [f32; 3])>,
     stride: u64,
     seen: u64,
     motion_us: u64,
@@ -226,7 +225,7 @@ const AXIS_PAIRS_CAP: usize = 12_000;
 const AXIS_PAIR_TOL_US: u64 = 2_000;
 
 impl AxisCollector {
-    fn push(&mut self, p: GyroPair, a: ([f32; 3], [f32; 3]), dt_us: u64) {
+    fn push(&mut self, p: GyroPair, dt_us: u64) {
         let all_finite = p
             .parent_rad_s
             .iter()
@@ -246,18 +245,11 @@ impl AxisCollector {
             return;
         }
         self.pairs.push(p);
-        self.accs.push(a);
         if self.pairs.len() >= AXIS_PAIRS_CAP {
-            let keep = |v: usize| v % 2 == 1;
             let mut i = 0;
             self.pairs.retain(|_| {
                 i += 1;
-                keep(i)
-            });
-            let mut i = 0;
-            self.accs.retain(|_| {
-                i += 1;
-                keep(i)
+                i % 2 == 1
             });
             self.stride *= 2;
         }
@@ -272,7 +264,12 @@ impl AxisCollector {
             .map_err(|e| format!("{e} (usable pairs with motion: {})", self.pairs.len()))?;
         // Relative sign from gravity: for a hinge, g_p·j_p = g_c·j_c.
         let (mut sxy, mut sxx, mut syy) = (0.0f64, 0.0f64, 0.0f64);
-        for (ap, ac) in &self.accs {
+        for GyroPair {
+            parent_acc_m_s2: ap,
+            child_acc_m_s2: ac,
+            ..
+        } in &self.pairs
+        {
             let x: f64 = (0..3).map(|k| f64::from(ap[k] * fit.axis_parent[k])).sum();
             let y: f64 = (0..3).map(|k| f64::from(ac[k] * fit.axis_child[k])).sum();
             if x.is_finite() && y.is_finite() {
@@ -951,7 +948,6 @@ impl Session {
                 parent_sensor: ps,
                 child_sensor: cs,
                 pairs: Vec::new(),
-                accs: Vec::new(),
                 stride: 1,
                 seen: 0,
                 motion_us: 0,
@@ -1010,11 +1006,7 @@ impl Session {
             let col = &mut self.axis_collectors[k];
             col.last_pair_t_us = Some(t);
             col.push(
-                GyroPair {
-                    parent_rad_s: p.gyr_rad_s,
-                    child_rad_s: c.gyr_rad_s,
-                },
-                (p.acc_m_s2, c.acc_m_s2),
+                GyroPair::rates(p.gyr_rad_s, c.gyr_rad_s).with_acc(p.acc_m_s2, c.acc_m_s2),
                 dt,
             );
             if let AxisEstimation::Online { retry_s, .. } = self.cfg.axis_estimation {

@@ -13,6 +13,19 @@
 //! coordinate singularity (spherical coordinates have one at the poles); nine axis-aligned
 //! starts are tried and the best is refined.
 //!
+//! **Gravity.** Where a pair carries both sensors' specific forces, the fit also uses the
+//! axis's inclination, which is the same seen from either segment: with `g₁, g₂` the unit
+//! specific forces (gravity in the sensor frames when the accelerations are small),
+//! `f_k = w·(j₁·g₁,k − j₂·g₂,k) = 0`, weighted by `w =` [`HingeParams::gravity_weight`] × the
+//! RMS rate (a sine of inclination mismatch counts like that fraction of the rate). Readings
+//! whose magnitude is more than [`HingeParams::gravity_tolerance`] off 1 g are left out of it.
+//! On a soft hinge the gyro cost alone is nearly flat along one direction of the parent axis:
+//! on the Movella DOT knee1 log the gyro-only fit puts the femur-side axis 12.6° from the axis
+//! the two sensors' VQF-9D orientations imply (`R₁ᵀR₂·j₂` averaged; `scripts/knee_axis_check.py`),
+//! with the gravity term 0.5° (`tests/kin_real_data.rs`), while the RMS gyro residual grows
+//! only from 0.474 to 0.502 rad/s. The gravity term depends on the relative sign of
+//! `j₂`, so with it every start is tried with both signs of `j₂`.
+//!
 //! **Quality.** The result carries the RMS residual (rad/s), the eigenvalue ratio of the
 //! normal matrix `JᵀJ` (how evenly the motion excites all four axis directions), and an
 //! approximate 1-σ angle of each axis (`√(σ²·tr((JᵀJ)⁻¹)` per axis, `σ²` = residual variance).
@@ -31,14 +44,39 @@
 use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
 
 use super::CalibError;
+use crate::types::STANDARD_GRAVITY_M_S2;
 
-/// One sample: both sensors' rates at (about) the same time, each in its own sensor frame.
+/// One sample: both sensors' rates (and, optionally, specific forces) at (about) the same time,
+/// each in its own sensor frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GyroPair {
     /// Parent sensor's rate, rad/s, parent sensor frame.
     pub parent_rad_s: [f32; 3],
     /// Child sensor's rate, rad/s, child sensor frame.
     pub child_rad_s: [f32; 3],
+    /// Parent sensor's specific force, m/s², parent sensor frame; `NAN` = none (rates only).
+    pub parent_acc_m_s2: [f32; 3],
+    /// Child sensor's specific force, m/s², child sensor frame; `NAN` = none.
+    pub child_acc_m_s2: [f32; 3],
+}
+
+impl GyroPair {
+    /// A pair of rates only (the gravity term of the fit skips it).
+    pub const fn rates(parent_rad_s: [f32; 3], child_rad_s: [f32; 3]) -> Self {
+        Self {
+            parent_rad_s,
+            child_rad_s,
+            parent_acc_m_s2: [f32::NAN; 3],
+            child_acc_m_s2: [f32::NAN; 3],
+        }
+    }
+
+    /// This pair with both sensors' specific forces (m/s², each in its sensor frame).
+    pub const fn with_acc(mut self, parent_acc_m_s2: [f32; 3], child_acc_m_s2: [f32; 3]) -> Self {
+        self.parent_acc_m_s2 = parent_acc_m_s2;
+        self.child_acc_m_s2 = child_acc_m_s2;
+        self
+    }
 }
 
 /// Settings of [`estimate_hinge_axes`]. Every field names its unit.
@@ -63,6 +101,12 @@ pub struct HingeParams {
     /// rotation and ab/adduction, 60 Hz sampling) about 0.25–0.3 (the Movella DOT knee logs);
     /// a free 3-DOF joint about 0.45.
     pub max_relative_residual: f32,
+    /// Weight of the inclination residual relative to the RMS rate (dimensionless; 0 = rates
+    /// only). See the module docs.
+    pub gravity_weight: f32,
+    /// Specific forces whose magnitude differs from 1 g by more than this fraction are left out
+    /// of the inclination residual (dimensionless).
+    pub gravity_tolerance: f32,
 }
 
 impl Default for HingeParams {
@@ -76,6 +120,8 @@ impl Default for HingeParams {
             min_excitation_ratio: 1e-3,
             max_axis_sigma_rad: 2.0_f32.to_radians(),
             max_relative_residual: 0.35,
+            gravity_weight: 1.0,
+            gravity_tolerance: 0.2,
         }
     }
 }
@@ -141,14 +187,102 @@ fn tangent_basis(j: &Vector3<f32>) -> (Vector3<f32>, Vector3<f32>) {
     (u, v)
 }
 
-fn usable(p: &GyroPair, min_rate: f32) -> Option<(Vector3<f32>, Vector3<f32>)> {
-    let w1 = Vector3::from(p.parent_rad_s);
-    let w2 = Vector3::from(p.child_rad_s);
-    if !(w1.iter().chain(w2.iter()).all(|v| v.is_finite())) {
-        return None;
+/// What the fit needs besides the pairs: the rate gate and the gravity term's weight and gate.
+#[derive(Debug, Clone, Copy)]
+struct Problem<'a> {
+    pairs: &'a [GyroPair],
+    min_rate: f32,
+    /// `gravity_weight × RMS rate` (rad/s); 0 = no gravity term.
+    gravity_w: f32,
+    gravity_tolerance: f32,
+}
+
+/// A usable pair: both rates, and both unit specific forces where the gravity term uses them.
+type Usable = (
+    Vector3<f32>,
+    Vector3<f32>,
+    Option<(Vector3<f32>, Vector3<f32>)>,
+);
+
+impl Problem<'_> {
+    fn usable(&self, p: &GyroPair) -> Option<Usable> {
+        let w1 = Vector3::from(p.parent_rad_s);
+        let w2 = Vector3::from(p.child_rad_s);
+        if !(w1.iter().chain(w2.iter()).all(|v| v.is_finite())) {
+            return None;
+        }
+        let m2 = self.min_rate * self.min_rate;
+        if w1.norm_squared() < m2 && w2.norm_squared() < m2 {
+            return None;
+        }
+        let unit_g = |a: &[f32; 3]| {
+            let a = Vector3::from(*a);
+            let n = a.norm();
+            (n.is_finite()
+                && libm::fabsf(n / STANDARD_GRAVITY_M_S2 - 1.0) <= self.gravity_tolerance)
+                .then(|| a / n)
+        };
+        let g = if self.gravity_w > 0.0 {
+            unit_g(&p.parent_acc_m_s2).zip(unit_g(&p.child_acc_m_s2))
+        } else {
+            None
+        };
+        Some((w1, w2, g))
     }
-    let m2 = min_rate * min_rate;
-    (w1.norm_squared() >= m2 || w2.norm_squared() >= m2).then_some((w1, w2))
+
+    /// The pairs the fit uses.
+    fn iter(&self) -> impl Iterator<Item = Usable> + '_ {
+        self.pairs.iter().filter_map(|p| self.usable(p))
+    }
+
+    /// Total cost and its gyro part.
+    fn cost(&self, j1: &Vector3<f32>, j2: &Vector3<f32>) -> (f32, f32) {
+        let (mut all, mut gyro) = (0.0, 0.0);
+        for (w1, w2, g) in self.iter() {
+            let e = w1.cross(j1).norm() - w2.cross(j2).norm();
+            gyro += e * e;
+            if let Some((g1, g2)) = g {
+                let f = self.gravity_w * (j1.dot(&g1) - j2.dot(&g2));
+                all += f * f;
+            }
+        }
+        (all + gyro, gyro)
+    }
+
+    fn normal_equations(&self, j1: &Vector3<f32>, j2: &Vector3<f32>) -> Normal {
+        let (b1, b2) = (tangent_basis(j1), tangent_basis(j2));
+        let mut ne = Normal {
+            h: Matrix4::zeros(),
+            g: Vector4::zeros(),
+            cost: 0.0,
+            n: 0,
+            rows: 0,
+        };
+        let mut add = |e: f32, jac: Vector4<f32>| {
+            ne.h += jac * jac.transpose();
+            ne.g += jac * e;
+            ne.cost += e * e;
+            ne.rows += 1;
+        };
+        for (w1, w2, g) in self.iter() {
+            let (e, jac) = residual(&w1, &w2, j1, j2, &b1, &b2);
+            add(e, jac);
+            if let Some((g1, g2)) = g {
+                let k = self.gravity_w;
+                add(
+                    k * (j1.dot(&g1) - j2.dot(&g2)),
+                    Vector4::new(
+                        k * b1.0.dot(&g1),
+                        k * b1.1.dot(&g1),
+                        -k * b2.0.dot(&g2),
+                        -k * b2.1.dot(&g2),
+                    ),
+                );
+            }
+            ne.n += 1;
+        }
+        ne
+    }
 }
 
 /// Residual and its 4-gradient (tangent coordinates a₁, b₁, a₂, b₂) for one pair.
@@ -179,47 +313,14 @@ fn residual(
     )
 }
 
-fn cost(pairs: &[GyroPair], min_rate: f32, j1: &Vector3<f32>, j2: &Vector3<f32>) -> f32 {
-    let mut c = 0.0;
-    for p in pairs {
-        if let Some((w1, w2)) = usable(p, min_rate) {
-            let e = w1.cross(j1).norm() - w2.cross(j2).norm();
-            c += e * e;
-        }
-    }
-    c
-}
-
 struct Normal {
     h: Matrix4<f32>,
     g: Vector4<f32>,
     cost: f32,
+    /// Pairs used.
     n: usize,
-}
-
-fn normal_equations(
-    pairs: &[GyroPair],
-    min_rate: f32,
-    j1: &Vector3<f32>,
-    j2: &Vector3<f32>,
-) -> Normal {
-    let (b1, b2) = (tangent_basis(j1), tangent_basis(j2));
-    let mut ne = Normal {
-        h: Matrix4::zeros(),
-        g: Vector4::zeros(),
-        cost: 0.0,
-        n: 0,
-    };
-    for p in pairs {
-        if let Some((w1, w2)) = usable(p, min_rate) {
-            let (e, jac) = residual(&w1, &w2, j1, j2, &b1, &b2);
-            ne.h += jac * jac.transpose();
-            ne.g += jac * e;
-            ne.cost += e * e;
-            ne.n += 1;
-        }
-    }
-    ne
+    /// Residual rows (a pair with gravity gives two).
+    rows: usize,
 }
 
 fn retract(j: &Vector3<f32>, basis: &(Vector3<f32>, Vector3<f32>), a: f32, b: f32) -> Vector3<f32> {
@@ -228,17 +329,17 @@ fn retract(j: &Vector3<f32>, basis: &(Vector3<f32>, Vector3<f32>), a: f32, b: f3
 
 /// Runs Gauss–Newton from `(j1, j2)`; returns the axes, final cost and iterations.
 fn gauss_newton(
-    pairs: &[GyroPair],
+    pb: &Problem<'_>,
     params: &HingeParams,
     mut j1: Vector3<f32>,
     mut j2: Vector3<f32>,
     iterations: usize,
 ) -> (Vector3<f32>, Vector3<f32>, f32, usize) {
     let mut done = 0;
-    let mut current = cost(pairs, params.min_rate_rad_s, &j1, &j2);
+    let mut current = pb.cost(&j1, &j2).0;
     for _ in 0..iterations {
         done += 1;
-        let ne = normal_equations(pairs, params.min_rate_rad_s, &j1, &j2);
+        let ne = pb.normal_equations(&j1, &j2);
         // A little damping keeps the step defined when one axis is unobservable.
         let damp = 1e-6 * ne.h.trace().max(1e-12);
         let h = ne.h + Matrix4::identity() * damp;
@@ -251,7 +352,7 @@ fn gauss_newton(
             let d = delta * step;
             let n1 = retract(&j1, &b1, d[0], d[1]);
             let n2 = retract(&j2, &b2, d[2], d[3]);
-            let c = cost(pairs, params.min_rate_rad_s, &n1, &n2);
+            let c = pb.cost(&n1, &n2).0;
             if c <= current {
                 j1 = n1;
                 j2 = n2;
@@ -274,23 +375,40 @@ pub fn estimate_hinge_axes(
     pairs: &[GyroPair],
     params: &HingeParams,
 ) -> Result<HingeAxisFit, CalibError> {
-    let used = pairs
-        .iter()
-        .filter(|p| usable(p, params.min_rate_rad_s).is_some())
-        .count();
+    let mut pb = Problem {
+        pairs,
+        min_rate: params.min_rate_rad_s,
+        gravity_w: 0.0,
+        gravity_tolerance: params.gravity_tolerance,
+    };
+    let (mut used, mut rate_sq) = (0usize, 0.0f32);
+    for (w1, w2, _) in pb.iter() {
+        used += 1;
+        rate_sq += 0.5 * (w1.norm_squared() + w2.norm_squared());
+    }
     if used < params.min_samples.max(5) {
         return Err(CalibError::TooFewSamples {
             got: used,
             needed: params.min_samples.max(5),
         });
     }
+    let rms_rate = libm::sqrtf(rate_sq / used as f32);
+    if params.gravity_weight > 0.0 {
+        pb.gravity_w = params.gravity_weight * rms_rate;
+    }
+    let with_gravity = pb.gravity_w > 0.0 && pb.iter().any(|(_, _, g)| g.is_some());
     let axes = [Vector3::x(), Vector3::y(), Vector3::z()];
+    // The gravity term tells the relative sign of j2: try both.
+    let signs: &[f32] = if with_gravity { &[1.0, -1.0] } else { &[1.0] };
     let mut best: Option<(Vector3<f32>, Vector3<f32>, f32)> = None;
     for a in &axes {
         for b in &axes {
-            let (j1, j2, c, _) = gauss_newton(pairs, params, *a, *b, params.start_iterations);
-            if best.is_none_or(|(_, _, bc)| c < bc) {
-                best = Some((j1, j2, c));
+            for &sign in signs {
+                let (j1, j2, c, _) =
+                    gauss_newton(&pb, params, *a, *b * sign, params.start_iterations);
+                if best.is_none_or(|(_, _, bc)| c < bc) {
+                    best = Some((j1, j2, c));
+                }
             }
         }
     }
@@ -298,29 +416,24 @@ pub fn estimate_hinge_axes(
         return Err(CalibError::Degenerate);
     };
     let (mut j1, mut j2, final_cost, iterations) =
-        gauss_newton(pairs, params, j1, j2, params.max_iterations);
+        gauss_newton(&pb, params, j1, j2, params.max_iterations);
 
     // j1 with its largest component positive (j2's sign is decided below).
     let imax = j1.iamax();
     if j1[imax] < 0.0 {
         j1 = -j1;
     }
-    // Quality at the solution.
-    let ne = normal_equations(pairs, params.min_rate_rad_s, &j1, &j2);
+    // Quality at the solution (the reported residual is the rates' alone).
+    let ne = pb.normal_equations(&j1, &j2);
     let n = ne.n.max(1);
-    let rms_residual = libm::sqrtf(final_cost / n as f32);
-    let mut rate_sq = 0.0f32;
+    let rms_residual = libm::sqrtf(pb.cost(&j1, &j2).1 / n as f32);
     let mut corr = [0.0f32; 3];
-    for p in pairs {
-        if let Some((w1, w2)) = usable(p, params.min_rate_rad_s) {
-            rate_sq += 0.5 * (w1.norm_squared() + w2.norm_squared());
-            let (x, y) = (w1.dot(&j1), w2.dot(&j2));
-            corr[0] += x * y;
-            corr[1] += x * x;
-            corr[2] += y * y;
-        }
+    for (w1, w2, _) in pb.iter() {
+        let (x, y) = (w1.dot(&j1), w2.dot(&j2));
+        corr[0] += x * y;
+        corr[1] += x * x;
+        corr[2] += y * y;
     }
-    let rms_rate = libm::sqrtf(rate_sq / n as f32);
     let eig = ne.h.try_symmetric_eigen(f32::EPSILON, 200);
     let excitation_ratio = match eig {
         Some(e) => {
@@ -333,7 +446,7 @@ pub fn estimate_hinge_axes(
         }
         None => 0.0,
     };
-    let dof = (ne.n as f32 - 4.0).max(1.0);
+    let dof = (ne.rows as f32 - 4.0).max(1.0);
     let sigma2 = final_cost / dof;
     let axis_sigma_rad = match ne.h.try_inverse() {
         Some(inv) if excitation_ratio > 1e-7 => [

@@ -99,9 +99,8 @@ pub fn knee_rows(path: &Path) -> Vec<(u64, [ImuSample; 2])> {
 /// The femur (parent) and tibia (child) gyro pairs of `rows`.
 pub fn gyro_pairs(rows: &[(u64, [ImuSample; 2])]) -> Vec<GyroPair> {
     rows.iter()
-        .map(|(_, s)| GyroPair {
-            parent_rad_s: s[0].gyr_rad_s,
-            child_rad_s: s[1].gyr_rad_s,
+        .map(|(_, s)| {
+            GyroPair::rates(s[0].gyr_rad_s, s[1].gyr_rad_s).with_acc(s[0].acc_m_s2, s[1].acc_m_s2)
         })
         .collect()
 }
