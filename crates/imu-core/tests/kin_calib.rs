@@ -288,6 +288,8 @@ fn hinge_axis_recovered_within_half_a_degree_from_noisy_data() {
         assert!(e1 < 0.5 && e2 < 0.5, "trial {trial}: {e1}° {e2}° {fit:?}");
         assert_eq!(fit.verdict, HingeVerdict::Reliable, "{fit:?}");
         assert!(fit.sign_correlation > 0.3, "{fit:?}");
+        // The chosen relative sign agrees with gravity (g₁·j₁ = g₂·j₂ for a hinge).
+        assert!(fit.gravity_sign_correlation > 0.5, "{fit:?}");
         assert!(
             fit.axis_sigma_rad[0].to_degrees() < 0.5 && fit.axis_sigma_rad[1].to_degrees() < 0.5
         );

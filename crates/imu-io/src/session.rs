@@ -122,7 +122,8 @@ fn sensor_gyro_axes(pc: &PipelineConfig, module: Option<u8>) -> [bool; 3] {
 
 /// How the session estimates the axis of a hinge the chain declares without `axis`
 /// (FORMATS §3: "estimated when absent"), with [`imu_core::calib::hinge`] (Seel's constraint
-/// on the two sensors' clean gyro rates; the accelerometers only help decide the relative sign).
+/// on the two sensors' clean gyro rates and the axis's inclination from their accelerometers,
+/// which also help decide the relative sign).
 ///
 /// Until an axis is set the joint reports angle `NaN` with [`JointFlags::AXIS_UNKNOWN`]
 /// (`imu_core::tracker::JointFlags`). **Sign convention**: both axes are flipped together so
@@ -168,9 +169,6 @@ pub struct HingeAxisEstimate {
     pub axis_parent: [f32; 3],
     /// The fit in the sensor frames (verdict, residual, excitation, σ, sign correlation).
     pub fit: HingeAxisFit,
-    /// Normalised correlation of the accelerometers' components along the axes (≥ 0 when the
-    /// chosen relative sign agrees with gravity; near 0 = horizontal axis, no information).
-    pub acc_sign_correlation: f32,
     /// Recording time the estimate was made at, s (end of the data used).
     pub t_s: f64,
 }
@@ -195,7 +193,7 @@ impl HingeAxisEstimate {
             f.axis_sigma_rad[0].to_degrees(),
             f.axis_sigma_rad[1].to_degrees(),
             f.sign_correlation,
-            self.acc_sign_correlation,
+            f.gravity_sign_correlation,
             f.samples_used,
         )
     }
@@ -260,35 +258,8 @@ impl AxisCollector {
         chain: &imu_core::chain::ChainSpec,
         t_s: f64,
     ) -> std::result::Result<HingeAxisEstimate, String> {
-        let mut fit = estimate_hinge_axes(&self.pairs, &HingeParams::default())
+        let fit = estimate_hinge_axes(&self.pairs, &HingeParams::default())
             .map_err(|e| format!("{e} (usable pairs with motion: {})", self.pairs.len()))?;
-        // Relative sign from gravity: for a hinge, g_p·j_p = g_c·j_c.
-        let (mut sxy, mut sxx, mut syy) = (0.0f64, 0.0f64, 0.0f64);
-        for GyroPair {
-            parent_acc_m_s2: ap,
-            child_acc_m_s2: ac,
-            ..
-        } in &self.pairs
-        {
-            let x: f64 = (0..3).map(|k| f64::from(ap[k] * fit.axis_parent[k])).sum();
-            let y: f64 = (0..3).map(|k| f64::from(ac[k] * fit.axis_child[k])).sum();
-            if x.is_finite() && y.is_finite() {
-                sxy += x * y;
-                sxx += x * x;
-                syy += y * y;
-            }
-        }
-        let mut acc_corr = if sxx * syy > 0.0 {
-            (sxy / (sxx * syy).sqrt()) as f32
-        } else {
-            0.0
-        };
-        // The gyro correlation decides unless it is weak and gravity clearly disagrees.
-        if fit.sign_correlation < 0.3 && acc_corr < -0.5 {
-            fit.axis_child = fit.axis_child.map(|v| -v);
-            fit.sign_correlation = -fit.sign_correlation;
-            acc_corr = -acc_corr;
-        }
         let mount = |seg: usize| {
             chain
                 .segment(seg)
@@ -304,7 +275,6 @@ impl AxisCollector {
             axis_child: ac.into(),
             axis_parent: ap.into(),
             fit,
-            acc_sign_correlation: acc_corr,
             t_s,
         })
     }

@@ -38,7 +38,10 @@
 //! largest component positive. The sign of `j₂` relative to `j₁` is chosen so that the axial
 //! rates `ω₁·j₁` and `ω₂·j₂` correlate positively (the child shares the parent's rotation about
 //! the axis); [`HingeAxisFit::sign_correlation`] is the normalised correlation, near 0 when the
-//! parent hardly rotates about the axis (then the sign is a guess). With a known relative
+//! parent hardly rotates about the axis (then the sign is a guess). Where the pairs carry
+//! specific forces, gravity decides instead when that correlation is weak (< 0.3) and the
+//! accelerometers' components along the axes clearly anti-correlate (< −0.5; for a hinge
+//! `g₁·j₁ = g₂·j₂`): [`HingeAxisFit::gravity_sign_correlation`]. With a known relative
 //! orientation, [`HingeAxisFit::resolve_sign_with_rotation`] fixes it exactly.
 
 use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
@@ -155,6 +158,10 @@ pub struct HingeAxisFit {
     /// Normalised correlation of the axial rates used for the sign of `axis_child`, in [−1, 1]
     /// after the choice it is ≥ 0; near 0 = sign undetermined.
     pub sign_correlation: f32,
+    /// Normalised correlation of the two specific forces' components along the axes (≥ 0 when
+    /// the chosen relative sign agrees with gravity; near 0 = a horizontal axis, no
+    /// information; 0 without specific forces).
+    pub gravity_sign_correlation: f32,
     /// Pairs used.
     pub samples_used: usize,
     /// Gauss–Newton iterations of the refined start.
@@ -463,6 +470,27 @@ pub fn estimate_hinge_axes(
         j2 = -j2;
         sign_correlation = -sign_correlation;
     }
+    // Gravity's say: for a hinge g₁·j₁ = g₂·j₂ (every pair with finite specific forces).
+    let (mut sxy, mut sxx, mut syy) = (0.0f64, 0.0f64, 0.0f64);
+    for p in pairs {
+        let x = f64::from(Vector3::from(p.parent_acc_m_s2).dot(&j1));
+        let y = f64::from(Vector3::from(p.child_acc_m_s2).dot(&j2));
+        if x.is_finite() && y.is_finite() {
+            sxy += x * y;
+            sxx += x * x;
+            syy += y * y;
+        }
+    }
+    let mut gravity_sign_correlation = if sxx * syy > 0.0 {
+        (sxy / libm::sqrt(sxx * syy)) as f32
+    } else {
+        0.0
+    };
+    if sign_correlation < 0.3 && gravity_sign_correlation < -0.5 {
+        j2 = -j2;
+        sign_correlation = -sign_correlation;
+        gravity_sign_correlation = -gravity_sign_correlation;
+    }
     let verdict = if rms_residual > params.max_relative_residual * rms_rate {
         HingeVerdict::PoorFit
     } else if excitation_ratio < params.min_excitation_ratio
@@ -481,6 +509,7 @@ pub fn estimate_hinge_axes(
         excitation_ratio,
         axis_sigma_rad,
         sign_correlation,
+        gravity_sign_correlation,
         samples_used: ne.n,
         iterations,
         verdict,
