@@ -379,6 +379,19 @@ pub enum JointAngles {
     },
 }
 
+/// What an output row carries of one sensor at the row's time ([`Tracker::sensor_row_at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorRow {
+    /// Orientation sensor → world, `[w, x, y, z]` ([`Tracker::sensor_quat_at`]); NaN until the
+    /// sensor has started.
+    pub quat: [f32; 4],
+    /// Heading-free (6D) filter orientation sensor → world, `[w, x, y, z]`
+    /// ([`Tracker::sensor_quat_6d_at`]); NaN until the sensor has started, or without a filter.
+    pub quat_6d: [f32; 4],
+    /// The flags of the sensor's latest sample ([`Tracker::sensor_flags`]).
+    pub flags: SampleFlags,
+}
+
 /// The method a joint actually runs (after resolving `best` and the joint kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
@@ -1891,6 +1904,41 @@ impl Tracker {
         Some(to_array(&(self.segment_abs_at(i, Some(t_us)) * seg.mount)))
     }
 
+    /// Sensor `i`'s part of an output row at `t_us`: [`sensor_quat_at`](Self::sensor_quat_at),
+    /// [`sensor_quat_6d_at`](Self::sensor_quat_6d_at) (both NaN until the sensor has started)
+    /// and [`sensor_flags`](Self::sensor_flags) in one call, the row writer's per-sensor
+    /// question (one lookup instead of four). `None` for an unknown sensor.
+    pub fn sensor_row_at(&self, i: usize, t_us: u64) -> Option<SensorRow> {
+        if i >= self.sensor_count() {
+            return None;
+        }
+        let s = self.sensors.get(i)?;
+        const NAN4: [f32; 4] = [f32::NAN; 4];
+        if !s.started {
+            return Some(SensorRow {
+                quat: NAN4,
+                quat_6d: NAN4,
+                flags: s.flags,
+            });
+        }
+        let current = s.last_t_us.is_some_and(|l| l >= t_us);
+        let quat = if current && self.chain.is_root(i) {
+            self.sensor_quat(i)
+        } else {
+            self.sensor_quat_at(i, t_us)
+        };
+        let quat_6d = match (&s.ori, current) {
+            (Some(o), true) => Some(o.quat_6d),
+            (Some(_), false) => self.sensor_quat_6d_at(i, t_us),
+            (None, _) => None,
+        };
+        Some(SensorRow {
+            quat: quat.unwrap_or(NAN4),
+            quat_6d: quat_6d.unwrap_or(NAN4),
+            flags: s.flags,
+        })
+    }
+
     /// Sensor `i`'s heading-free (6D) filter orientation at `t_us`, sensor → world: the filter's
     /// `quat_6d` carried forward with the sensor's latest rate, as in
     /// [`sensor_quat_at`](Self::sensor_quat_at). `None` without a filter output.
@@ -1914,7 +1962,13 @@ impl Tracker {
             if let (true, Some(o)) = (self.chain.is_root(i), &self.sensors[i].ori) {
                 if self.root_uses_filter(i) {
                     // A root on its filter with the identity mount: the filter's orientation,
-                    // as `segment_abs · mount` gives it, without the identity products.
+                    // as `segment_abs · mount` gives it, without the identity products. The
+                    // filter keeps it unit (within 1e-4: its first-order renormalisation), so
+                    // only a degenerate one goes through `from_array`'s exact normalisation.
+                    let n2 = o.quat.iter().map(|v| v * v).sum::<f32>();
+                    if libm::fabsf(n2 - 1.0) < 1e-3 {
+                        return Some(o.quat);
+                    }
                     return Some(to_array(&from_array(&o.quat)));
                 }
             }

@@ -406,6 +406,15 @@ fn outputs_carried_to_a_later_time_match_the_motion_there() {
             assert_eq!(tr.joint_angles_at(0, tc), tr.joint_angles(0));
             assert_eq!(tr.sensor_quat_at(0, tp + 16_000), tr.sensor_quat(0));
             assert_eq!(tr.joint_angles_at(0, tc + 16_000), tr.joint_angles(0));
+            // The row writer's one-call view is the same answers, carried or not.
+            for (i, t) in [(0, tc), (1, tc), (0, tp), (1, tp), (0, tp + 16_000)] {
+                let row = tr.sensor_row_at(i, t).unwrap();
+                assert_eq!(Some(row.quat), tr.sensor_quat_at(i, t), "sensor {i} at {t}");
+                let q6 = tr.sensor_quat_6d_at(i, t).unwrap_or([f32::NAN; 4]);
+                assert_eq!(row.quat_6d.map(f32::to_bits), q6.map(f32::to_bits));
+                assert_eq!(Some(row.flags), tr.sensor_flags(i));
+            }
+            assert_eq!(tr.sensor_row_at(2, tc), None);
         }
     }
     eprintln!(
@@ -752,6 +761,10 @@ fn gravity_start_times_out_when_never_at_rest() {
         if started_at.is_none() && tr.sensor_started(0) {
             started_at = Some(k);
         }
+        // Before its start a sensor's row is NaN; after it, its estimates.
+        let row = tr.sensor_row_at(0, k * 10_000).unwrap();
+        assert_eq!(row.quat.iter().all(|v| v.is_nan()), started_at.is_none(), "k = {k}");
+        assert_eq!(row.quat_6d.iter().all(|v| v.is_nan()), started_at.is_none());
     }
     assert_eq!(started_at, Some(100), "starts after start_timeout_s = 1 s");
     let f = tr.joint_flags(0).unwrap();

@@ -1352,19 +1352,12 @@ impl Session {
         // estimates are the row's, at `t_us`: a sensor whose latest sample is older (modules on
         // their own clocks) is carried forward to it (`Tracker::sensor_quat_at`).
         for (seg, (q, q6)) in self.quats.iter_mut().zip(&mut self.quats_6d).enumerate() {
-            let started = tr.sensor_started(seg);
-            *q = if started {
-                tr.sensor_quat_at(seg, t_us).unwrap_or([f32::NAN; 4])
-            } else {
-                [f32::NAN; 4]
-            };
+            let row = tr.sensor_row_at(seg, t_us);
+            *q = row.map_or([f32::NAN; 4], |r| r.quat);
+            *q6 = row.map_or([f32::NAN; 4], |r| r.quat_6d);
             if let Some(f) = self.flags.get_mut(seg) {
-                *f = tr.sensor_flags(seg).map_or(0, |f| f.0);
+                *f = row.map_or(0, |r| r.flags.0);
             }
-            *q6 = match tr.sensor_quat_6d_at(seg, t_us) {
-                Some(q6) if started => q6,
-                _ => [f32::NAN; 4],
-            };
         }
         let mut joint_msgs = Vec::new();
         for (j, (v, jf)) in self
