@@ -120,11 +120,16 @@
 //!     from VQF-6D's (gyro-only axes: 12.7° and 13.9°); knee2's 7.7° from VQF-6D's (9.8°; its
 //!     magnetometers disagree, VQF-6D vs 9D 24°). Our own 6D filters agree with VQF-6D's twist
 //!     to 1.1°.
-//!   - τ: the simulated robot chains prefer 20–40 s by a few hundredths of a degree, the human
-//!     knee (a soft, imperfect hinge on which the differential rate drifts fast) preferred seconds
-//!     with the gyro-only axes (RMS from the constrained angle 6.2 / 10.4 / 12.4 / 14.9 / 20.2°
-//!     for τ = 2 / 5 / 10 / 20 / 40 s); 10 s is the default. Gating the correction off while a filter reports an
-//!     accelerometer disturbance was tried and rejected (it starved the correction on the knee).
+//!   - τ: the simulated robot chains prefer 20–40 s by a few hundredths of a degree. On the
+//!     human knee (a soft, imperfect hinge on which the differential rate drifts fast) the RMS
+//!     distance from the constrained angle for τ = 2 / 5 / 10 / 20 / 40 s is 1.6 / 2.8 / 4.7 /
+//!     7.9 / 12.0° (knee1) and 2.6 / 4.8 / 7.7 / 10.5 / 13.0° (knee2) with the axes of the
+//!     inclination-aware fit (`cargo test -p imu-core --test kin_fused_real -- --ignored
+//!     --nocapture`; with the gyro-only axes knee1 gave 6.2 / 10.4 / 12.4 / 14.9 / 20.2°). That
+//!     distance shrinks with τ by construction (τ → 0 is the constrained angle), so it does not
+//!     pick τ without ground truth; 10 s is the default. Gating the correction off while a
+//!     filter reports an accelerometer disturbance was tried and rejected (it starved the
+//!     correction on the knee).
 //!
 //!   Cost: `fused` runs the orientation filter on both sensors of every hinge plus the joint
 //!   estimator (about 1 900 instructions per 6D filter update on a Cortex-M4F).

@@ -127,3 +127,23 @@ fn movella_knee_fused_angle_is_plausible_and_follows_the_drift_free_estimate() {
         );
     }
 }
+
+/// The fusion time constant on the real knee (the τ figures in the tracker's module docs):
+/// RMS distance of the fused angle from the constrained one for τ = 2 … 40 s. A measurement,
+/// not a check: `cargo test -p imu-core --test kin_fused_real -- --ignored --nocapture`.
+#[test]
+#[ignore = "measurement: prints the τ sweep of the tracker docs"]
+fn movella_knee_fusion_tau_sweep() {
+    for (file, path) in logs(&KNEE_LOGS) {
+        let rows = knee_rows(&path);
+        let (constrained, _) = knee_angles(&rows, Some(JointMethod::Constrained));
+        let line: Vec<String> = [2.0, 5.0, 10.0, 20.0, 40.0]
+            .iter()
+            .map(|&tau| {
+                let (fused, _) = knee_angles_tau(&rows, None, tau);
+                format!("τ {tau} s: {:.1}°", rms_diff_deg(&fused, &constrained))
+            })
+            .collect();
+        println!("{file}: fused vs constrained RMS, {}", line.join(", "));
+    }
+}
