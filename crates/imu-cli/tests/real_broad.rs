@@ -201,13 +201,16 @@ fn broad_06_fast_rotation_accuracy() {
 
 #[test]
 fn broad_24_tapping_accuracy() {
+    // Re-measured when the spike gate started keeping the rotation of a jump that proves to be
+    // motion (it was 1.468 / 1.239 / 0.787 / 0.787 / 0.816 when the test was written; 0.846 /
+    // 0.587 / 0.609 / 0.609 / 0.629 just before that change).
     check(&Measured {
         file: "real_broad_24_tapping.csv.gz",
-        total_9d: 1.468,
-        heading_9d: 1.239,
-        incl_9d: 0.787,
-        incl_6d: 0.787,
-        aligned_total_6d: 0.816,
+        total_9d: 0.784,
+        heading_9d: 0.526,
+        incl_9d: 0.581,
+        incl_6d: 0.581,
+        aligned_total_6d: 0.603,
     });
 }
 

@@ -19,8 +19,10 @@ use crate::types::Vec3;
 pub struct MedianOutput {
     /// The median of the window (same unit as the input).
     pub value: f32,
-    /// `true` when the output differs from the newest input, i.e. the newest sample was
-    /// treated as an outlier and replaced.
+    /// `true` when the newest sample was treated as an outlier and replaced by the median.
+    /// (The spike gate's output can also differ from the input without it: a held-back
+    /// reading that proved to be motion is added to the next one, see
+    /// [`Median::push_gated`].)
     pub replaced: bool,
 }
 
@@ -33,6 +35,9 @@ pub struct Median<const N: usize> {
     head: usize,
     /// Number of valid samples in `buf` (saturates at `N`).
     len: usize,
+    /// The spike gate's last held-back reading, `[reading, level it jumped from]`; `NAN` when
+    /// none is pending ([`push_gated`](Self::push_gated)).
+    held: [f32; 2],
 }
 
 impl<const N: usize> Default for Median<N> {
@@ -48,6 +53,7 @@ impl<const N: usize> Median<N> {
             buf: [0.0; N],
             head: 0,
             len: 0,
+            held: [f32::NAN; 2],
         }
     }
 
@@ -55,6 +61,7 @@ impl<const N: usize> Median<N> {
     pub fn reset(&mut self) {
         self.head = 0;
         self.len = 0;
+        self.held = [f32::NAN; 2];
     }
 
     /// Number of samples held (at most `N`).
@@ -111,18 +118,33 @@ impl<const N: usize> Median<N> {
     /// (a plain median of 3 on a rising ramp returns the previous sample; gating on the jump
     /// alone substituted that lagged value exactly at the fastest moments: BROAD trial 06,
     /// 9D total 4.6° → 8.6°). A NaN or negative `gate` gives the plain median.
+    ///
+    /// A spike is a *single* reading away from the signal; a jump whose next reading is still
+    /// more than `gate` away from the level it jumped from, on the same side, was the first
+    /// reading of real motion (a rate step, a tap): that next reading is output with the
+    /// held-back part `reading − level` added, so the integral of the signal (a gyro's
+    /// rotation) is kept, one sample late, instead of losing the motion's first sample
+    /// (measured on BROAD trial 24, tapping: without this the gate cost 0.12° of 6D and 0.18° of
+    /// 9D total RMSE). A reading that returns to the level leaves the spike removed. A
+    /// non-finite reading in between drops the pending spike.
     #[cfg_attr(not(target_os = "none"), inline(always))]
     pub fn push_gated(&mut self, x: f32, gate: f32) -> Option<MedianOutput> {
+        let [spike, level] = self.held;
+        self.held = [f32::NAN; 2];
         let m = self.push(x)?;
         let plain = gate.is_nan() || gate < 0.0;
-        if plain || !m.replaced {
+        if plain {
             return Some(m);
         }
-        if libm::fabsf(x - m.value) > gate && self.history_spread() <= 0.5 * gate {
+        if m.replaced && libm::fabsf(x - m.value) > gate && self.history_spread() <= 0.5 * gate {
+            self.held = [x, m.value];
             return Some(m);
         }
+        // (A pending spike is NaN-free; `NAN` compares false.)
+        let away = x - level;
+        let moved = libm::fabsf(away) > gate && (away > 0.0) == (spike - level > 0.0);
         Some(MedianOutput {
-            value: x,
+            value: if moved { x + (spike - level) } else { x },
             replaced: false,
         })
     }

@@ -763,7 +763,11 @@ fn gravity_start_times_out_when_never_at_rest() {
         }
         // Before its start a sensor's row is NaN; after it, its estimates.
         let row = tr.sensor_row_at(0, k * 10_000).unwrap();
-        assert_eq!(row.quat.iter().all(|v| v.is_nan()), started_at.is_none(), "k = {k}");
+        assert_eq!(
+            row.quat.iter().all(|v| v.is_nan()),
+            started_at.is_none(),
+            "k = {k}"
+        );
         assert_eq!(row.quat_6d.iter().all(|v| v.is_nan()), started_at.is_none());
     }
     assert_eq!(started_at, Some(100), "starts after start_timeout_s = 1 s");

@@ -70,14 +70,17 @@ proptest! {
 }
 
 proptest! {
-    /// The gated median outputs either the newest sample or the plain median, and the plain
-    /// median only when the newest sample jumps more than the gate away from it out of a quiet
-    /// history (the two previous samples within half the gate of each other).
+    /// The gated median outputs the plain median only when the newest sample jumps more than
+    /// the gate away from it out of a quiet history (the two previous samples within half the
+    /// gate of each other): that reading is held back. Otherwise it outputs the newest sample,
+    /// plus the held-back part `reading − level` when the previous reading was held back and
+    /// this one is still more than the gate away from that level on the same side (motion).
     #[test]
     fn gated_median_is_input_or_median(xs in prop::collection::vec(-10f32..10.0, 1..60), gate in 0f32..5.0) {
         let mut gated = Median::<3>::new();
         let mut plain = Median::<3>::new();
         let mut prev: Vec<f32> = Vec::new();
+        let mut held: Option<(f32, f32)> = None;
         for &x in &xs {
             let g = gated.push_gated(x, gate).unwrap();
             let p = plain.push(x).unwrap();
@@ -85,8 +88,14 @@ proptest! {
             if p.replaced && (x - p.value).abs() > gate && quiet {
                 prop_assert_eq!(g.value, p.value);
                 prop_assert!(g.replaced);
+                held = Some((x, p.value));
             } else {
-                prop_assert_eq!(g.value, x);
+                let expect = match held.take() {
+                    Some((spike, level)) if (x - level).abs() > gate
+                        && ((x - level) > 0.0) == ((spike - level) > 0.0) => x + (spike - level),
+                    _ => x,
+                };
+                prop_assert_eq!(g.value, expect);
                 prop_assert!(!g.replaced);
             }
             prev.push(x);
@@ -95,21 +104,70 @@ proptest! {
 }
 
 /// Fast real motion (a rate ramp of 200 rad/s² sampled at 285 Hz: 0.7 rad/s per sample, twice
-/// the gate) passes the gate unchanged once it has started; only its very first sample, a jump
-/// out of a still history, is indistinguishable from a spike and held for one sample.
+/// the gate) passes the gate unchanged once it has started; its very first sample, a jump out
+/// of a still history, is indistinguishable from a spike and held back for one sample, then
+/// added to the next (still moving) one: the integral — the rotation — is kept.
 #[test]
 fn gated_median_passes_fast_motion_unchanged() {
     let mut gated = Median::<3>::new();
     let dt = 1.0 / 285.0;
+    let (mut sum_in, mut sum_out) = (0.0f64, 0.0f64);
     for k in 0..200 {
         let t = k as f32 * dt;
         let x = if k < 20 { 0.0 } else { 200.0 * (t - 20.0 * dt) }; // rad/s
         let g = gated.push_gated(x, 0.35).unwrap();
-        if k > 21 {
-            assert_eq!(g.value, x, "k {k}: sample passes unchanged in motion");
-            assert!(!g.replaced);
+        sum_in += f64::from(x);
+        sum_out += f64::from(g.value);
+        match k {
+            21 => assert!(
+                g.replaced && g.value == 0.0,
+                "the first moving sample is held back"
+            ),
+            22 => {
+                let first = 200.0 * dt;
+                assert!(
+                    (g.value - (x + first)).abs() < 1e-5,
+                    "and added to the next"
+                );
+            }
+            k if k > 22 => {
+                assert_eq!(g.value, x, "k {k}: sample passes unchanged in motion");
+                assert!(!g.replaced);
+            }
+            _ => {}
         }
     }
+    assert!((sum_in - sum_out).abs() < 1e-4, "{sum_in} vs {sum_out}");
+}
+
+/// A rate step out of rest (a tap, a motor starting) keeps its rotation; an isolated spike at
+/// rest (the thesis's defect B) is removed, rotation and all.
+#[test]
+fn gated_median_keeps_a_step_and_removes_a_spike() {
+    let run = |xs: &[f32]| {
+        let mut gated = Median::<3>::new();
+        xs.iter()
+            .map(|&x| f64::from(gated.push_gated(x, 0.35).unwrap().value))
+            .sum::<f64>()
+    };
+    let mut step = vec![0.01f32; 10];
+    step.extend([1.5f32; 10]);
+    let sum_in: f64 = step.iter().map(|&x| f64::from(x)).sum();
+    assert!(
+        (run(&step) - sum_in).abs() < 1e-5,
+        "the step's rotation is kept"
+    );
+    let mut spike = vec![0.01f32; 20];
+    spike[10] = 1.75; // ±100 °/s
+    let clean: f64 = 20.0 * 0.01;
+    assert!((run(&spike) - clean).abs() < 1e-5, "the spike is removed");
+    // Negative steps and spikes alike.
+    let neg: Vec<f32> = step.iter().map(|x| -x).collect();
+    assert!((run(&neg) + sum_in).abs() < 1e-5);
+    // A jump that turns back past the level is not motion in the jump's direction: removed.
+    let mut flip = vec![0.0f32; 10];
+    flip.extend([1.5, -1.5, -1.5, -1.5]);
+    assert!((run(&flip) - (-4.5)).abs() < 1e-5);
 }
 
 #[test]
