@@ -146,7 +146,12 @@
 //! at the identity). [`StartPose::Gravity`]: each sensor is levelled from its first accepted
 //! accelerometer reading ([`crate::gravity::tilt_from_gravity`]: roll, pitch; yaw 0) and the
 //! start relations follow as `R_pc(0) = R_p(0)ᵀ·R_c(0)` (SEED §5) — their relative yaw is
-//! assumed, flagged [`JointFlags::YAW_ASSUMED`]. A hinge with calibrated axes on both sides
+//! assumed, flagged [`JointFlags::YAW_ASSUMED`]. The start pose is still the zero pose of every
+//! joint: a spherical joint's angles are those of `R_pc(0)ᵀ·R_pc`, its rotation since the start
+//! (the levelled relation also holds the modules' unknown mounting tilts, which would otherwise
+//! offset the angles for good: 2° modules on the simulated human arm put 1.7° RMS into the
+//! shoulder's pitch and roll). `R_pc` itself, the segment orientations and the poses keep the
+//! levelled relation; declared start relations are reported as declared. A hinge with calibrated axes on both sides
 //! ([`Tracker::set_hinge_axes`]) needs no such assumption: its zero pose maps the child axis onto
 //! the parent axis and the child's gravity direction as well as possible onto the parent's
 //! (unless the axis is near vertical), so the constrained estimate and the differential angle
@@ -373,7 +378,9 @@ pub enum JointAngles {
         /// Angle, rad.
         angle_rad: f32,
     },
-    /// Z-Y-X angles of the joint rotation `R_pc = Rz(yaw)·Ry(pitch)·Rx(roll)`, rad.
+    /// Z-Y-X angles of the joint rotation `R_pc = Rz(yaw)·Ry(pitch)·Rx(roll)`, rad, from the
+    /// start pose: after a gravity start the rotation since then, `R_pc(0)ᵀ·R_pc` (all 0 at
+    /// the start pose); with the identity start or a declared start relation, `R_pc` itself.
     Spherical {
         /// Rotation about x, rad.
         roll_rad: f32,
@@ -2015,7 +2022,8 @@ impl Tracker {
                 angle_rad: self.hinge_angle(j, t_us)?,
             },
             Kind::Spherical => {
-                let (roll_rad, pitch_rad, yaw_rad) = euler_zyx(&self.joint_rotation_at(j, t_us));
+                let r = self.spherical_from_zero(j, &self.joint_rotation_at(j, t_us));
+                let (roll_rad, pitch_rad, yaw_rad) = euler_zyx(&r);
                 JointAngles::Spherical {
                     roll_rad,
                     pitch_rad,
@@ -2025,12 +2033,26 @@ impl Tracker {
         })
     }
 
+    /// The rotation a spherical joint's angles describe: `R_pc` itself when the start relation
+    /// was declared or is the identity start, `R_zeroᵀ·R_pc` after a gravity start — the start
+    /// pose is the zero pose, as for hinges (the levelled start relation also holds the
+    /// sensors' unknown mounting tilts, which would otherwise offset the angles for good).
+    fn spherical_from_zero(&self, j: usize, r: &UnitQuaternion<f32>) -> UnitQuaternion<f32> {
+        let st = &self.joints[j];
+        if st.declared || !matches!(self.cfg.start, StartPose::Gravity { .. }) {
+            *r
+        } else {
+            st.q_zero.inverse() * r
+        }
+    }
+
     /// Joint `j`'s status flags.
     pub fn joint_flags(&self, j: usize) -> Option<JointFlags> {
         let joint = self.chain.joint(j)?;
         let mut f = self.joints[j].flags;
         if let Kind::Spherical = joint.kind {
-            let (_, pitch, _) = euler_zyx(&self.joint_rotation_now(j));
+            let (_, pitch, _) =
+                euler_zyx(&self.spherical_from_zero(j, &self.joint_rotation_now(j)));
             let near =
                 core::f32::consts::FRAC_PI_2 - pitch.abs() < self.cfg.euler_singular_margin_rad;
             f.set(JointFlags::EULER_SINGULAR, near);

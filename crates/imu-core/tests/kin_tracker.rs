@@ -175,6 +175,52 @@ fn gravity_start_derives_the_relative_start_rotation() {
         q0[0], q0[1], q0[2], q0[3],
     )));
     assert!(q0.angle_to(&qa) < 1e-5);
+
+    // The start pose is the zero pose (as for hinges): the angles are 0 there, although the
+    // relation holds the sensors' different tilts (with identity mounts, what an unknown
+    // mounting tilt looks like) ...
+    let angles = |tr: &Tracker| match tr.joint_angles(0).unwrap() {
+        JointAngles::Spherical {
+            roll_rad,
+            pitch_rad,
+            yaw_rad,
+        } => [
+            f64::from(roll_rad),
+            f64::from(pitch_rad),
+            f64::from(yaw_rad),
+        ],
+        a => panic!("not spherical: {a:?}"),
+    };
+    let a0 = angles(&tr);
+    assert!(a0.iter().all(|a| a.abs() < 1e-5), "start angles {a0:?}");
+    // ... and then describe the child's rotation since the start, `R_zeroᵀ·R_pc`.
+    let w = [0.2f32, -0.1, 0.3];
+    for k in 10..110u64 {
+        let mut s = ImuSample::empty(k * 10_000);
+        s.gyr_rad_s = [0.0; 3];
+        s.acc_m_s2 = f(&qa);
+        tr.update(0, &s).unwrap();
+        s.gyr_rad_s = w;
+        s.acc_m_s2 = f(&qb);
+        tr.update(1, &s).unwrap();
+    }
+    let since = truth.inverse() * to_f64(&tr.joint_rotation(0).unwrap());
+    let (roll, pitch, yaw) = since.euler_angles();
+    let a1 = angles(&tr);
+    for (got, want) in a1.iter().zip([roll, pitch, yaw]) {
+        assert!(
+            (got - want).abs() < 1e-4,
+            "angles {a1:?} vs {:?}",
+            [roll, pitch, yaw]
+        );
+    }
+    // (1 s of w, give or take the first step.)
+    let expect = UnitQuaternion::from_scaled_axis(Vector3::new(0.2, -0.1, 0.3));
+    assert!(
+        since.angle_to(&expect) < 4e-3,
+        "{}",
+        since.angle_to(&expect)
+    );
 }
 
 #[test]
