@@ -14,7 +14,7 @@ e.g.
   imu-cli replay ../shared/data/movella_dot_knee1.csv.gz --chain ../shared/data/movella_knee.toml \
       --out /tmp/k1.csv
   .venv/bin/python scripts/knee_axis_check.py ../shared/data/movella_dot_knee1.csv.gz /tmp/k1.csv \
-      femur tibia knee 0.1174,0.9886,0.0945 0.1170,0.9846,-0.1300
+      femur tibia knee 0.1196,0.9882,0.0958 0.1213,0.9834,-0.1349
 Quaternions are Hamilton, scalar first, sensor -> world (ours and VQF's).
 """
 

@@ -116,10 +116,12 @@
 //!     (constrained −15.2…106.1°, differential −5.0…130.2°), 7.7° vs 28.5° (8.8° vs 28.0°).
 //!     With the gyro-only axes (before the inclination term) they were 12.4° and 9.2°. Against an
 //!     outside filter (`scripts/knee_axis_check.py`, VQF on both sensors, on the CLI's replays):
-//!     knee1's fused angle is 5.3° RMS from the twist of VQF-9D's relative rotation and 3.7°
-//!     from VQF-6D's (gyro-only axes: 12.7° and 13.9°); knee2's 7.7° from VQF-6D's (9.8°; its
+//!     knee1's fused angle is 6.1° RMS from the twist of VQF-9D's relative rotation and 4.6°
+//!     from VQF-6D's (gyro-only axes: 12.7° and 13.9°); knee2's 8.0° from VQF-6D's (9.8°; its
 //!     magnetometers disagree, VQF-6D vs 9D 24°). Our own 6D filters agree with VQF-6D's twist
-//!     to 1.1°.
+//!     to 0.5° / 0.9°. (Until the gyro spike gate kept the rotation of motion onsets, which at
+//!     60 Hz it took for spikes, those were 5.3 / 3.7 / 7.7° and 1.1°; with the gyro median off,
+//!     VQF's own input, 6.3 / 4.9 / 8.3° and 0.4 / 1.0°.)
 //!   - τ: the simulated robot chains prefer 20–40 s by a few hundredths of a degree. On the
 //!     human knee (a soft, imperfect hinge on which the differential rate drifts fast) the RMS
 //!     distance from the constrained angle for τ = 2 / 5 / 10 / 20 / 40 s is 1.6 / 2.8 / 4.7 /
