@@ -233,8 +233,9 @@ pub struct PipelineConfig {
     pub median_gyro: bool,
     /// Spike gate for the gyro median, rad/s ([`Median::push_gated`](crate::median::Median::push_gated)):
     /// `Some(g)` passes a reading unchanged unless it is more than `g` from the window median,
-    /// which removes spikes without the plain median's one-sample lag during motion.
-    /// `None` = the thesis's plain median. About 20 °/s (0.35 rad/s) separates the
+    /// which removes spikes without the plain median's one-sample lag during motion; a held-back
+    /// reading whose next reading shows it was the start of motion is added to that one (the
+    /// rotation is kept). `None` = the thesis's plain median. About 20 °/s (0.35 rad/s) separates the
     /// thesis's ±100 °/s rest spikes from robot motion at 100 Hz.
     pub gyro_spike_gate_rad_s: Option<f32>,
     /// `SPIKE_REMOVED` is raised only when the median moved a gyro reading by more than this,
