@@ -1935,6 +1935,9 @@ impl Tracker {
                 flags: s.flags,
             });
         }
+        // (The accessors' own "sampled at t_us" fast paths, decided once here: calling
+        // `sensor_quat_at` and `sensor_quat_6d_at` instead costs 49 instructions more per
+        // module-sample of the replay, callgrind.)
         let current = s.last_t_us.is_some_and(|l| l >= t_us);
         let quat = if current && self.chain.is_root(i) {
             self.sensor_quat(i)

@@ -243,13 +243,24 @@ impl Problem<'_> {
     }
 
     /// Total cost and its gyro part.
+    /// The inclination residual `w·(j₁·g₁ − j₂·g₂)` of one pair's unit gravity directions.
+    fn gravity_residual(
+        &self,
+        j1: &Vector3<f32>,
+        j2: &Vector3<f32>,
+        g1: &Vector3<f32>,
+        g2: &Vector3<f32>,
+    ) -> f32 {
+        self.gravity_w * (j1.dot(g1) - j2.dot(g2))
+    }
+
     fn cost(&self, j1: &Vector3<f32>, j2: &Vector3<f32>) -> (f32, f32) {
         let (mut all, mut gyro) = (0.0, 0.0);
         for (w1, w2, g) in self.iter() {
             let e = w1.cross(j1).norm() - w2.cross(j2).norm();
             gyro += e * e;
             if let Some((g1, g2)) = g {
-                let f = self.gravity_w * (j1.dot(&g1) - j2.dot(&g2));
+                let f = self.gravity_residual(j1, j2, &g1, &g2);
                 all += f * f;
             }
         }
@@ -277,7 +288,7 @@ impl Problem<'_> {
             if let Some((g1, g2)) = g {
                 let k = self.gravity_w;
                 add(
-                    k * (j1.dot(&g1) - j2.dot(&g2)),
+                    self.gravity_residual(j1, j2, &g1, &g2),
                     Vector4::new(
                         k * b1.0.dot(&g1),
                         k * b1.1.dot(&g1),
