@@ -82,7 +82,7 @@ fn main() -> Res<()> {
     let pairs: Vec<GyroPair> = p
         .iter()
         .zip(&c)
-        .map(|(a, b)| GyroPair::rates(a.gyr_rad_s, b.gyr_rad_s).with_acc(a.acc_m_s2, b.acc_m_s2))
+        .map(|(a, b)| GyroPair::from_samples(a, b))
         .collect();
     let fit = estimate_hinge_axes(&pairs, &HingeParams::default())
         .map_err(|e| format!("axis estimation: {e}"))?;

@@ -323,9 +323,7 @@ fn estimated_hinge_axis_feeds_the_tracker() {
     let mut pairs = Vec::new();
     for k in 0..3000u64 {
         let s = samples(&m, &mounts, k * 10_000);
-        pairs.push(
-            GyroPair::rates(s[0].gyr_rad_s, s[1].gyr_rad_s).with_acc(s[0].acc_m_s2, s[1].acc_m_s2),
-        );
+        pairs.push(GyroPair::from_samples(&s[0], &s[1]));
         tr.update(0, &s[0]).unwrap();
         tr.update(1, &s[1]).unwrap();
     }

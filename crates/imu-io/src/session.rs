@@ -975,10 +975,7 @@ impl Session {
             let dt = col.last_pair_t_us.map_or(0, |l| t.saturating_sub(l));
             let col = &mut self.axis_collectors[k];
             col.last_pair_t_us = Some(t);
-            col.push(
-                GyroPair::rates(p.gyr_rad_s, c.gyr_rad_s).with_acc(p.acc_m_s2, c.acc_m_s2),
-                dt,
-            );
+            col.push(GyroPair::from_samples(p, c), dt);
             if let AxisEstimation::Online { retry_s, .. } = self.cfg.axis_estimation {
                 if col.motion_us >= col.next_try_us {
                     col.next_try_us = col.motion_us + (retry_s.max(0.1) * 1e6) as u64;

@@ -47,7 +47,7 @@
 use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
 
 use super::CalibError;
-use crate::types::STANDARD_GRAVITY_M_S2;
+use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2};
 
 /// One sample: both sensors' rates (and, optionally, specific forces) at (about) the same time,
 /// each in its own sensor frame.
@@ -72,6 +72,12 @@ impl GyroPair {
             parent_acc_m_s2: [f32::NAN; 3],
             child_acc_m_s2: [f32::NAN; 3],
         }
+    }
+
+    /// The pair of two simultaneous samples (parent first): both rates and both specific forces,
+    /// each in its own sensor frame.
+    pub const fn from_samples(parent: &ImuSample, child: &ImuSample) -> Self {
+        Self::rates(parent.gyr_rad_s, child.gyr_rad_s).with_acc(parent.acc_m_s2, child.acc_m_s2)
     }
 
     /// This pair with both sensors' specific forces (m/s², each in its sensor frame).

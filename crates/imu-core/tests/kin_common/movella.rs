@@ -99,8 +99,6 @@ pub fn knee_rows(path: &Path) -> Vec<(u64, [ImuSample; 2])> {
 /// The femur (parent) and tibia (child) gyro pairs of `rows`.
 pub fn gyro_pairs(rows: &[(u64, [ImuSample; 2])]) -> Vec<GyroPair> {
     rows.iter()
-        .map(|(_, s)| {
-            GyroPair::rates(s[0].gyr_rad_s, s[1].gyr_rad_s).with_acc(s[0].acc_m_s2, s[1].acc_m_s2)
-        })
+        .map(|(_, s)| GyroPair::from_samples(&s[0], &s[1]))
         .collect()
 }
