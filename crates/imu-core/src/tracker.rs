@@ -79,14 +79,30 @@
 //!   ([`JointFlags::FUSION_CORRECTED`] tells); otherwise the bias-compensated differential angle
 //!   runs on. **2-axis gyros** (a sensor of the joint has ever reported a missing axis, like the
 //!   thesis's LPR503AL): the 6D filters cannot run properly, so the joint is exactly the pure
-//!   differential method (`tests/kin_fused.rs` checks bit equality). Spherical joints, and hinges
-//!   until their axis is known, run the differential method (`ThesisSpatial`).
-//! - `best` (the default) → `fused` for hinges with an axis, the differential method
-//!   (`ThesisSpatial`) for spherical joints; roots from their filters (3-axis gyros), gravity
-//!   start. For the thesis hardware (2-axis gyros) this is the differential method, which won
-//!   H5's simulator study (short runs, bias calibrated at the start: FANUC exp. 1–5, seed 1,
-//!   RMSE 0.033 / 0.071 / 0.134 / 0.058 / 0.122° with `imu-sim --example tracker_study`, unchanged
-//!   by the fusion; the filter-based methods alone suffer from the limbs' accelerations and lack
+//!   differential method (`tests/kin_fused.rs` checks bit equality).
+//! - `fused` for a spherical joint, or a hinge until its axis is known →
+//!   [`ActiveMethod::FusedSpatial`]: the differential relative rotation on SO(3), corrected
+//!   slowly toward what gravity observes of it. With `u_p`, `u_c` world up in the two segment
+//!   frames from the 6D filters, the error `e = (R_pc·u_c) × u_p` (parent frame) turns
+//!   `R_pc ← Exp((2/τ)·e·dt)·R_pc`, and each sensor's gyro bias, constant in its own frame,
+//!   integrates its share and leaves its rate: `b̂_c ← b̂_c − R_pcᵀ·e·dt/τ²`,
+//!   `b̂_p ← b̂_p + e·dt/τ²` (each axis within ±0.05 rad/s). Rotation about the vertical is
+//!   unobservable from gravity: it still drifts, more slowly. The filters' own bias estimates
+//!   are not used: a slowly turning parent (a swaying torso) passes their rest test, and on the
+//!   simulated human arm they learnt 0.5 °/s about the torso's vertical, which took the
+//!   shoulder's yaw from 1.0° to 6.9° RMSE. Measured (τ = 10 s): long run, `tests/kin_fused.rs`
+//!   with a spherical joint (biases ≈ 0.5 °/s unknown, 4 min, seeds 1 / 2): over the last
+//!   minute the inclination error (how `R_pc` carries the child's up onto the parent's) is
+//!   1.70° / 1.32° against the differential method's 58.1° / 79.4°, the whole rotation 71.8° /
+//!   123.4° against 146.0° / 159.4°; `imu-cli eval --scenario human-arm`, best, seeds 1 / 2 / 3:
+//!   all quantities 1.103 / 1.043 / 1.424 → 0.976 / 0.640 / 1.349° RMSE (shoulder pitch
+//!   1.24 → 0.50° with seed 1, shoulder yaw 1.00 → 1.06°). 2-axis gyros: exactly
+//!   `ThesisSpatial` (checked bit for bit).
+//! - `best` (the default) → `fused` for hinges with an axis and for spherical joints
+//!   (`FusedSpatial`); roots from their filters (3-axis gyros), gravity start. For the thesis
+//!   hardware (2-axis gyros) this is the differential method, which won H5's simulator study
+//!   (short runs, bias calibrated at the start: FANUC exp. 1–5, seed 1, RMSE 0.033 / 0.071 /
+//!   0.134 / 0.058 / 0.122° with `imu-sim --example tracker_study`, unchanged by the fusion; the filter-based methods alone suffer from the limbs' accelerations and lack
 //!   the z axis). With 3-axis gyros the differential method drifts without bound on long
 //!   recordings (H3: the 54 s Movella knee log's angle wandered −89°…84°), which the fusion
 //!   removes while keeping its short-term precision. Measured (τ = 10 s):
@@ -355,6 +371,8 @@ impl JointFlags {
     pub const START_NOT_AT_REST: u16 = 1 << 7;
     /// [`ActiveMethod::Fused`]: the latest step corrected the differential angle toward the
     /// constrained estimate (clear: gated off, or a 2-axis gyro — pure differential method).
+    /// [`ActiveMethod::FusedSpatial`]: the latest step corrected the relative rotation toward
+    /// the two filters' inclinations (clear: a filter has no output yet, or a 2-axis gyro).
     pub const FUSION_CORRECTED: u16 = 1 << 8;
 
     /// Whether every bit of `mask` is set.
@@ -422,6 +440,12 @@ pub enum ActiveMethod {
     /// (complementary filter, [`TrackerConfig::fusion_tau_s`]); the pure differential method
     /// while a sensor of the joint has a 2-axis gyro.
     Fused,
+    /// Spherical joint (or hinge until its axis is known): the differential method on SO(3),
+    /// its rates net of the two filters' gyro-bias estimates, corrected slowly toward the
+    /// inclinations of the two 6D filters (complementary filter,
+    /// [`TrackerConfig::fusion_tau_s`]); exactly [`ActiveMethod::ThesisSpatial`] while a sensor
+    /// of the joint has a 2-axis gyro.
+    FusedSpatial,
 }
 
 impl ActiveMethod {
@@ -433,11 +457,18 @@ impl ActiveMethod {
             Self::Orientation => "orientation",
             Self::Constrained => "constrained",
             Self::Fused => "fused",
+            Self::FusedSpatial => "fused-spatial",
         }
     }
 
+    /// Runs a joint estimator on the two filters' outputs.
     const fn uses_filters(self) -> bool {
         matches!(self, Self::Orientation | Self::Constrained | Self::Fused)
+    }
+
+    /// Needs both sensors' orientation filters running.
+    const fn needs_filters(self) -> bool {
+        self.uses_filters() || matches!(self, Self::FusedSpatial)
     }
 }
 
@@ -617,6 +648,9 @@ struct JointState {
     constrained_ok: bool,
     /// Fused: learned residual rate bias of the differential hinge rate (rad/s).
     fused_bias_rad_s: f32,
+    /// FusedSpatial: the gyro biases the correction learned, `[parent, child]`, each in its
+    /// segment frame (rad/s).
+    fused_bias_spatial_rad_s: [Vector3<f32>; 2],
     flags: JointFlags,
 }
 
@@ -648,8 +682,9 @@ fn resolve_method(method: JointMethod, kind: Kind) -> Option<ActiveMethod> {
         JointMethod::Constrained => ActiveMethod::Orientation,
         JointMethod::Fused | JointMethod::Best if has_axis => ActiveMethod::Fused,
         // Spherical joints (and hinges until their axis is known): the differential method,
-        // which won H5's simulator study (see the module docs).
-        JointMethod::Fused | JointMethod::Best => ActiveMethod::ThesisSpatial,
+        // which won H5's simulator study, with the filters' inclinations bounding its drift
+        // (see the module docs).
+        JointMethod::Fused | JointMethod::Best => ActiveMethod::FusedSpatial,
     })
 }
 
@@ -667,6 +702,17 @@ fn to_array(q: &UnitQuaternion<f32>) -> [f32; 4] {
 }
 
 /// A `[w, x, y, z]` array as a unit quaternion (normalised; identity if degenerate).
+/// World up (+z) in the sensor frame of a unit sensor → world quaternion `[w, x, y, z]`: the
+/// third row of its rotation matrix.
+fn up_in_sensor(q: &[f32; 4]) -> Vector3<f32> {
+    let [w, x, y, z] = *q;
+    Vector3::new(
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+}
+
 fn from_array(q: &[f32; 4]) -> UnitQuaternion<f32> {
     let quat = Quaternion::new(q[0], q[1], q[2], q[3]);
     if quat.norm() > 1e-6 && quat.coords.iter().all(|v| v.is_finite()) {
@@ -779,6 +825,7 @@ impl Tracker {
             constrained_angle_rad: f32::NAN,
             constrained_ok: false,
             fused_bias_rad_s: 0.0,
+            fused_bias_spatial_rad_s: [Vector3::zeros(); 2],
             flags: JointFlags(JointFlags::NOT_READY),
         }; MAX_LINKS];
         let mut sensors = [sensor; MAX_LINKS];
@@ -792,7 +839,7 @@ impl Tracker {
             })?;
             let state = &mut joints[j];
             state.active = active;
-            if active.uses_filters() {
+            if active.needs_filters() {
                 sensors[joint.parent].filtered = true;
                 sensors[joint.child].filtered = true;
             }
@@ -1414,27 +1461,46 @@ impl Tracker {
         let (p, c) = (joint.parent, joint.child);
         // Fused: the 6D filters need 3-axis gyros on both sides (a rigid group's fused rate
         // does not reach the filters); otherwise the pure differential method runs.
-        let fusion_on = self.joints[j].active == ActiveMethod::Fused
-            && self.sensors[p].ever_missing_axes == 0
+        let fusion_on = matches!(
+            self.joints[j].active,
+            ActiveMethod::Fused | ActiveMethod::FusedSpatial
+        ) && self.sensors[p].ever_missing_axes == 0
             && self.sensors[c].ever_missing_axes == 0;
-        if fusion_on {
+        if fusion_on && self.joints[j].active == ActiveMethod::Fused {
             self.step_filtered(j, self.sensors[c].last_t_us.unwrap_or(0));
         }
         let tau_s = self.cfg.fusion_tau_s;
         let (sc, sp) = (&self.sensors[c], &self.sensors[p]);
+        // FusedSpatial: world up in the two segment frames from the 6D filters.
+        let ups = match (sp.ori, sc.ori) {
+            (Some(op), Some(oc)) if fusion_on => Some((
+                self.chain.segments()[p].mount * up_in_sensor(&op.quat_6d),
+                self.chain.segments()[c].mount * up_in_sensor(&oc.quat_6d),
+            )),
+            _ => None,
+        };
         let t_us = sc.last_t_us.unwrap_or(0);
         let (mut w_c, mut w_p) = (sc.w_seg, sp.rate_at(t_us));
         let integration = self.cfg.integration;
         let mount_c = self.chain.segments()[c].mount;
         let mount_p = self.chain.segments()[p].mount;
-        if fusion_on {
+        if fusion_on && self.joints[j].active == ActiveMethod::Fused {
             // The filters' gyro bias estimates (sensor frames) leave the differential rates.
+            // (Not FusedSpatial's: a slowly turning parent, like a swaying torso, passes the
+            // filters' rest test and they learn its rate as bias — on the simulated human arm
+            // 0.5 °/s about the torso's vertical, whose drift no inclination corrects: shoulder
+            // yaw 1.0° → 6.9° RMSE. The hinge's constrained reference corrects such an error.)
             if let (Some(oc), Some(op)) = (sc.ori, sp.ori) {
                 w_c -= mount_c * Vector3::from(oc.bias_rad_s);
                 w_p -= mount_p * Vector3::from(op.bias_rad_s);
             }
         }
         let st = &mut self.joints[j];
+        if fusion_on && st.active == ActiveMethod::FusedSpatial {
+            // The biases the inclination correction learned (zero until it has run).
+            w_p -= st.fused_bias_spatial_rad_s[0];
+            w_c -= st.fused_bias_spatial_rad_s[1];
+        }
         st.flags.set(JointFlags::GAP, gap);
         let needed_missing = match st.active {
             ActiveMethod::ThesisPlanar | ActiveMethod::Fused => {
@@ -1477,7 +1543,30 @@ impl Tracker {
                 st.spatial.step(&w_c, &w_p, dt, integration);
                 st.rel = st.spatial.q_pc;
             }
-            (ActiveMethod::ThesisSpatial, _) => st.spatial.restart(&w_c, &w_p),
+            (ActiveMethod::FusedSpatial, Some(dt)) if !gap => {
+                st.spatial.step(&w_c, &w_p, dt, integration);
+                if let Some((up_p, up_c)) = ups {
+                    // Complementary filter on SO(3): the error e (parent frame) turns the
+                    // child's up, carried into the parent frame, onto the parent's up;
+                    // R_pc ← Exp((2/τ)·e·dt)·R_pc, and each sensor's gyro bias (constant in its
+                    // own frame, unlike their difference in either) integrates its share:
+                    // b̂_ċ = −R_pcᵀ·e/τ², b̂_ṗ = e/τ². e has no part about the vertical, which
+                    // gravity cannot see.
+                    let e = (st.spatial.q_pc * up_c).cross(&up_p);
+                    let k_i = dt / (tau_s * tau_s);
+                    let [b_p, b_c] = &mut st.fused_bias_spatial_rad_s;
+                    *b_c = (*b_c - st.spatial.q_pc.inverse_transform_vector(&e) * k_i)
+                        .map(|v| v.clamp(-0.05, 0.05));
+                    *b_p = (*b_p + e * k_i).map(|v| v.clamp(-0.05, 0.05));
+                    st.spatial.q_pc = exp_map(&(e * (2.0 * dt / tau_s))) * st.spatial.q_pc;
+                    st.spatial.q_pc.renormalize_fast();
+                }
+                st.flags.set(JointFlags::FUSION_CORRECTED, ups.is_some());
+                st.rel = st.spatial.q_pc;
+            }
+            (ActiveMethod::ThesisSpatial | ActiveMethod::FusedSpatial, _) => {
+                st.spatial.restart(&w_c, &w_p)
+            }
             (ActiveMethod::Orientation | ActiveMethod::Constrained, _) => {
                 self.step_filtered(j, t_us);
             }
@@ -1627,10 +1716,12 @@ impl Tracker {
                 Some(r) => base * axis_angle(&st.planar.axis_child, r * dt),
                 None => base,
             },
-            ActiveMethod::ThesisSpatial => match st.spatial.latest_relative_rate_rad_s() {
-                Some(w) => base * exp_map(&(w * dt)),
-                None => base,
-            },
+            ActiveMethod::ThesisSpatial | ActiveMethod::FusedSpatial => {
+                match st.spatial.latest_relative_rate_rad_s() {
+                    Some(w) => base * exp_map(&(w * dt)),
+                    None => base,
+                }
+            }
             ActiveMethod::Orientation | ActiveMethod::Constrained => base,
         }
     }
@@ -1806,7 +1897,7 @@ impl Tracker {
         let st = &self.joints[joint];
         let angle = twist_angle(&(st.q_zero.inverse() * cur), &a);
         let was_ready = st.ready;
-        if active.uses_filters() {
+        if active.needs_filters() {
             self.sensors[p].filtered = true;
             self.sensors[c].filtered = true;
         }

@@ -48,6 +48,9 @@ struct Scene {
     theta0: f64,
     /// Both sensors mounted z-down (the thesis's frame A): turned by π about x.
     z_down: bool,
+    /// A 3-DOF joint (hip- or shoulder-like) instead of the hinge: [`Scene::joint`] turns about
+    /// all three axes, and `axis`/`theta0` are unused.
+    spherical: bool,
 }
 
 impl Scene {
@@ -67,8 +70,19 @@ impl Scene {
                 + 0.25 * (2.3 * t + 0.4).sin()
                 + 0.15 * (0.07 * t + 1.0).sin())
     }
+    /// The joint rotation (child → parent).
+    fn joint(&self, t: f64) -> UnitQuaternion<f64> {
+        if !self.spherical {
+            return UnitQuaternion::from_scaled_axis(self.axis * self.theta(t));
+        }
+        let r = ramp(t);
+        let roll = 0.1 + r * (0.5 * (0.8 * t).sin() + 0.2 * (2.1 * t + 0.3).sin());
+        let pitch = -0.3 + r * (0.6 * (0.6 * t + 1.0).sin() + 0.15 * (1.9 * t).sin());
+        let yaw = 0.2 + r * (0.5 * (0.5 * t + 2.0).sin() + 0.2 * (1.7 * t).sin());
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw)
+    }
     fn child(&self, t: f64) -> UnitQuaternion<f64> {
-        self.parent(t) * UnitQuaternion::from_scaled_axis(self.axis * self.theta(t))
+        self.parent(t) * self.joint(t)
     }
     /// Sensor positions (world, m): the base translates, the parent sensor sits 0.15 m from
     /// the base's pivot, the child sensor 0.2 m below the hinge, which is 0.4 m from the pivot.
@@ -107,7 +121,14 @@ fn specific_force(
 
 struct Recording {
     samples: Vec<[ImuSample; 2]>,
+    /// Hinge: the angle since the start.
     truth_rad: Vec<f64>,
+    /// The joint rotation since the start, in the child frame (`J(0)⁻¹·J(t)`): what a spherical
+    /// joint reports after a gravity start.
+    truth_rot: Vec<UnitQuaternion<f64>>,
+    /// World up in the parent and child frames (`P(t)ᵀ·z`, `C(t)ᵀ·z`): the part of the joint
+    /// rotation gravity can observe is how it carries the child's up onto the parent's.
+    ups: Vec<[Vector3<f64>; 2]>,
 }
 
 /// `two_axis`: the gyros have no z axis (NaN), like the thesis's LPR503AL.
@@ -126,7 +147,10 @@ fn record(scene: &Scene, duration_s: f64, seed: u64, two_axis: bool, bias_deg_s:
     let mut out = Recording {
         samples: Vec::with_capacity(n),
         truth_rad: Vec::with_capacity(n),
+        truth_rot: Vec::with_capacity(n),
+        ups: Vec::with_capacity(n),
     };
+    let joint0 = scene.joint(0.0);
     for k in 0..n {
         let t = k as f64 * dt;
         let quats = [scene.parent(t), scene.child(t)];
@@ -150,6 +174,12 @@ fn record(scene: &Scene, duration_s: f64, seed: u64, two_axis: bool, bias_deg_s:
         }
         out.samples.push(pair);
         out.truth_rad.push(scene.theta(t) - scene.theta0);
+        out.truth_rot.push(joint0.inverse() * scene.joint(t));
+        let z = Vector3::z();
+        out.ups.push([
+            quats[0].inverse_transform_vector(&z),
+            quats[1].inverse_transform_vector(&z),
+        ]);
     }
     out
 }
@@ -231,6 +261,7 @@ fn scene() -> Scene {
         axis: a,
         theta0: 0.5,
         z_down: false,
+        spherical: false,
     }
 }
 
@@ -353,4 +384,147 @@ fn gravity_start_of_z_down_sensors_does_not_use_an_unconverged_filter() {
         println!("z-down sensors, {method:?}: RMSE {e:.2}° over 30 s");
         assert!(e < 3.0, "{method:?}: {e}°");
     }
+}
+
+fn spherical_chain(method: Option<JointMethod>) -> ChainSpec {
+    let mut b = ChainBuilder::new();
+    b.add_segment(&SegmentDef::new("pelvis", "s0").length_m(0.4))
+        .unwrap();
+    b.add_segment(&SegmentDef::new("thigh", "s1").length_m(0.3))
+        .unwrap();
+    let mut j = JointDef::new("hip", "pelvis", "thigh", JointKind::Spherical);
+    if let Some(m) = method {
+        j = j.method(m);
+    }
+    b.add_joint(&j).unwrap();
+    b.build().unwrap()
+}
+
+struct SphericalRun {
+    /// Rotation error of the reported angles against the truth (degrees, per sample).
+    err_deg: Vec<f64>,
+    /// Inclination error: the angle between the parent's up and the child's up carried into the
+    /// parent frame by the estimated joint rotation (degrees, per sample).
+    incl_err_deg: Vec<f64>,
+    corrected_share: f64,
+    method: ActiveMethod,
+}
+
+fn run_spherical(rec: &Recording, method: Option<JointMethod>) -> SphericalRun {
+    let mut tr = Tracker::new(&spherical_chain(method), &TrackerConfig::default()).unwrap();
+    let mut err_deg = Vec::with_capacity(rec.samples.len());
+    let mut incl_err_deg = Vec::with_capacity(rec.samples.len());
+    let mut corrected = 0usize;
+    for ((pair, truth), [up_p, up_c]) in rec.samples.iter().zip(&rec.truth_rot).zip(&rec.ups) {
+        tr.update(0, &pair[0]).unwrap();
+        tr.update(1, &pair[1]).unwrap();
+        let Some(JointAngles::Spherical {
+            roll_rad,
+            pitch_rad,
+            yaw_rad,
+        }) = tr.joint_angles(0)
+        else {
+            panic!("spherical joint expected");
+        };
+        let est = imu_core::differential::from_euler_zyx(roll_rad, pitch_rad, yaw_rad);
+        let est = UnitQuaternion::from_quaternion(est.quaternion().cast::<f64>());
+        err_deg.push(truth.angle_to(&est).to_degrees());
+        // The joint rotation itself (R_pc, not the angles since the start, whose start relation
+        // assumed the relative yaw).
+        let r_pc = tr.joint_rotation(0).unwrap();
+        let r_pc = UnitQuaternion::from_quaternion(r_pc.quaternion().cast::<f64>());
+        incl_err_deg.push((r_pc * up_c).angle(up_p).to_degrees());
+        if tr
+            .joint_flags(0)
+            .unwrap()
+            .contains(JointFlags::FUSION_CORRECTED)
+        {
+            corrected += 1;
+        }
+    }
+    SphericalRun {
+        err_deg,
+        incl_err_deg,
+        corrected_share: corrected as f64 / rec.samples.len() as f64,
+        method: tr.joint_method(0).unwrap(),
+    }
+}
+
+/// RMS (degrees) of per-sample errors over `[t0_s, t1_s)`.
+fn rms_between(err_deg: &[f64], t0_s: f64, t1_s: f64) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (k, e) in err_deg.iter().enumerate() {
+        let t = k as f64 / RATE_HZ;
+        if t >= t0_s && t < t1_s {
+            sum += e * e;
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64).sqrt()
+}
+
+#[test]
+fn fused_spherical_joint_keeps_its_inclination_where_the_differential_method_drifts() {
+    // Unknown biases of ≈ 0.5 °/s and no calibration rest: the differential method's relative
+    // rotation drifts without bound. The fused one corrects what gravity observes (how the
+    // joint carries the child's up onto the parent's); rotation about the vertical stays
+    // unobservable without magnetometers and still drifts, more slowly.
+    let duration_s = 240.0;
+    let scene = Scene {
+        spherical: true,
+        ..scene()
+    };
+    for seed in [1u64, 2] {
+        let rec = record(&scene, duration_s, seed, false, 0.5);
+        let best = run_spherical(&rec, None);
+        let thesis = run_spherical(&rec, Some(JointMethod::Thesis));
+        assert_eq!(best.method, ActiveMethod::FusedSpatial);
+        assert_eq!(thesis.method, ActiveMethod::ThesisSpatial);
+        let last = duration_s - 60.0;
+        let rms = |v: &[f64], a, b| rms_between(v, a, b);
+        let (bi_last, di_last) = (
+            rms(&best.incl_err_deg, last, duration_s),
+            rms(&thesis.incl_err_deg, last, duration_s),
+        );
+        let (b_last, d_last) = (
+            rms(&best.err_deg, last, duration_s),
+            rms(&thesis.err_deg, last, duration_s),
+        );
+        let (b_first, d_first) = (
+            rms(&best.err_deg, 0.0, 20.0),
+            rms(&thesis.err_deg, 0.0, 20.0),
+        );
+        println!(
+            "spherical, seed {seed}: last minute inclination RMSE fused {bi_last:.2}°, \
+             differential {di_last:.1}°; rotation RMSE fused {b_last:.1}°, differential \
+             {d_last:.1}°; first 20 s rotation fused {b_first:.2}° vs differential \
+             {d_first:.2}°; correcting {:.0} % of the steps",
+            100.0 * best.corrected_share
+        );
+        assert!(
+            bi_last < 2.0,
+            "seed {seed}: fused inclination RMSE {bi_last}°"
+        );
+        assert!(
+            di_last > 5.0 * bi_last.max(1.0),
+            "seed {seed}: the differential inclination should drift ({di_last}°)"
+        );
+        assert!(b_last < d_last, "seed {seed}: {b_last}° vs {d_last}°");
+        assert!(b_first < d_first, "seed {seed}: {b_first}° vs {d_first}°");
+        assert!(best.corrected_share > 0.9, "{}", best.corrected_share);
+    }
+}
+
+#[test]
+fn fused_spherical_joint_with_two_axis_gyros_is_the_pure_differential_method() {
+    let scene = Scene {
+        spherical: true,
+        ..scene()
+    };
+    let rec = record(&scene, 30.0, 3, true, 0.5);
+    let best = run_spherical(&rec, None);
+    let thesis = run_spherical(&rec, Some(JointMethod::Thesis));
+    assert_eq!(best.method, ActiveMethod::FusedSpatial);
+    assert_eq!(best.corrected_share, 0.0);
+    assert_eq!(best.err_deg, thesis.err_deg);
 }
