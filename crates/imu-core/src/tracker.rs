@@ -1472,8 +1472,9 @@ impl Tracker {
         let tau_s = self.cfg.fusion_tau_s;
         let (sc, sp) = (&self.sensors[c], &self.sensors[p]);
         // FusedSpatial: world up in the two segment frames from the 6D filters.
+        let spatial_fusion = fusion_on && self.joints[j].active == ActiveMethod::FusedSpatial;
         let ups = match (sp.ori, sc.ori) {
-            (Some(op), Some(oc)) if fusion_on => Some((
+            (Some(op), Some(oc)) if spatial_fusion => Some((
                 self.chain.segments()[p].mount * up_in_sensor(&op.quat_6d),
                 self.chain.segments()[c].mount * up_in_sensor(&oc.quat_6d),
             )),
