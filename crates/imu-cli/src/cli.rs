@@ -52,6 +52,11 @@ pub struct ProcessingArgs {
     /// thesis's procedure: fixed calibration bias, differential method, gyro integration).
     #[arg(long, default_value = "best", value_parser = ["best", "thesis"])]
     pub method: String,
+    /// Spherical joints (best method): take the rotation about the vertical, and the start's
+    /// relative yaw, from the two sensors' magnetometers too. Only for calibrated magnetometers
+    /// in an undisturbed field (`TrackerConfig::fusion_mag_heading`).
+    #[arg(long)]
+    pub mag_heading: bool,
 }
 
 /// `imu-cli record`.

@@ -60,6 +60,10 @@ pub fn session_config(p: &ProcessingArgs, source: &dyn Source) -> Result<Session
         "best"
     };
     cfg.metadata.insert("method".into(), method_name.into());
+    if p.mag_heading {
+        cfg.tracker.fusion_mag_heading = true;
+        cfg.metadata.insert("mag_heading".into(), "true".into());
+    }
     cfg.chain = match &p.chain {
         Some(path) => Some(load_chain(path)?),
         None => match meta.get("chain").and_then(|m| m.get("toml")) {

@@ -573,3 +573,36 @@ fn calibrate_writes_bias_and_axis_that_replay_accepts() {
     ]);
     assert!(e.contains("sensor 's'") && e.contains("refused"), "{e}");
 }
+
+#[test]
+fn mag_heading_option_reaches_spherical_joints_only() {
+    // The simulated human arm has 9-axis modules, a spherical shoulder and two hinges.
+    let dir = tmp("mag_heading");
+    let csv = dir.join("arm.csv");
+    let chain = simulate("human-arm", 8.0, &csv);
+    let (plain, mag) = (dir.join("plain.csv"), dir.join("mag.csv"));
+    let c = chain.to_str().unwrap();
+    replay_to(&csv, &plain, &["--chain", c, "--quiet"]);
+    replay_to(&csv, &mag, &["--chain", c, "--quiet", "--mag-heading"]);
+    let (a, b) = (lines(&plain), lines(&mag));
+    assert_eq!(a.len(), b.len());
+    let header: Vec<&str> = a[0].split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {}", a[0]))
+    };
+    let differs = |name: &str| {
+        let k = col(name);
+        a[1..]
+            .iter()
+            .zip(&b[1..])
+            .any(|(x, y)| x.split(',').nth(k) != y.split(',').nth(k))
+    };
+    // The start's relative yaw now comes from the fields: the shoulder's angles change.
+    assert!(differs("shoulder.yaw") || differs("shoulder.roll") || differs("shoulder.pitch"));
+    // Hinges with an axis run the fused hinge method, which does not read the fields.
+    assert!(!differs("elbow.angle"), "elbow changed");
+    assert!(!differs("wrist.angle"), "wrist changed");
+}

@@ -98,6 +98,18 @@
 //!   all quantities 1.103 / 1.043 / 1.424 → 0.976 / 0.640 / 1.349° RMSE (shoulder pitch
 //!   1.24 → 0.50° with seed 1, shoulder yaw 1.00 → 1.06°). 2-axis gyros: exactly
 //!   `ThesisSpatial` (checked bit for bit).
+//!   [`TrackerConfig::fusion_mag_heading`] (off by default; `imu-cli --mag-heading`) adds the
+//!   rotation about the vertical from the two sensors' magnetic fields, which one homogeneous
+//!   field makes equal: ψ, the angle about the parent's up from `R_pc·m_c` to `m_p`, joins `e`
+//!   as `ψ·u_p` while both filters call their fields undisturbed and the two fields agree
+//!   (norms within 10 %, dips within 5°). At the first step where both have a field it
+//!   replaces the gravity start's assumed relative yaw (`R_pc` and the zero pose turn by ψ
+//!   together). Measured: the long run with magnetometers, last minute 1.26° / 1.97° against
+//!   45.2° / 101.2° without; but on the simulated human arm, whose modules carry uncalibrated
+//!   hard-iron offsets (2 µT per axis), 0.976 / 0.640 / 1.349° → 0.995 / 0.720 / 1.487°
+//!   (`cargo run --release -p imu-sim --example tracker_study SEED`, "gravity start" vs "mag
+//!   heading"): an uncalibrated field's heading is worse than the assumed yaw on a short run.
+//!   Hence off unless the magnetometers are calibrated and the field is clean.
 //! - `best` (the default) → `fused` for hinges with an axis and for spherical joints
 //!   (`FusedSpatial`); roots from their filters (3-axis gyros), gravity start. For the thesis
 //!   hardware (2-axis gyros) this is the differential method, which won H5's simulator study
@@ -288,6 +300,12 @@ pub struct TrackerConfig {
     /// heading-offset standard deviation is below this (rad): converged, axis not near vertical.
     /// Default 2°.
     pub fusion_max_sigma_rad: f32,
+    /// [`ActiveMethod::FusedSpatial`] with magnetometers on both sensors: also correct the
+    /// rotation about the vertical, which gravity cannot see, from the two magnetic fields (one
+    /// homogeneous field seen from both segments), and take the start's relative yaw from them
+    /// instead of assuming it. Needs calibrated magnetometers (hard iron) in an undisturbed
+    /// field; off by default (measured in the module docs).
+    pub fusion_mag_heading: bool,
     /// Gravity start: a sensor whose first sample flagged [`SampleFlags::AT_REST`] (by the
     /// pipeline's rest detector, after `min_duration_s` of stillness) comes within this long
     /// (s) of its first sample has lain still since it started; it is started again from
@@ -315,6 +333,7 @@ impl Default for TrackerConfig {
             start_timeout_s: 1.0,
             fusion_tau_s: 10.0,
             fusion_max_sigma_rad: 2.0_f32.to_radians(),
+            fusion_mag_heading: false,
             settle_window_s: 2.0,
         }
     }
@@ -582,6 +601,8 @@ struct SensorState {
     prev: Option<(u64, Vector3<f32>)>,
     /// Latest rate in the sensor frame (corrected), rad/s, missing axes as 0.
     w_sensor: Vector3<f32>,
+    /// Latest magnetic field in the sensor frame (any unit), NaN when absent.
+    mag_sensor: Vector3<f32>,
     /// The sample before the latest in the sensor frame (for rigid-group fusion).
     prev_sensor: Option<(u64, Vector3<f32>)>,
     /// Bit i set = sensor axis i was missing in the latest sample.
@@ -651,6 +672,10 @@ struct JointState {
     /// FusedSpatial: the gyro biases the correction learned, `[parent, child]`, each in its
     /// segment frame (rad/s).
     fused_bias_spatial_rad_s: [Vector3<f32>; 2],
+    /// FusedSpatial: the heading (about the parent's up, rad) from `R_pc` to the 9D filters'
+    /// relation when both first followed an undisturbed field; `None` before (and after a new
+    /// relation is set).
+    fused_heading_ref_rad: Option<f32>,
     flags: JointFlags,
 }
 
@@ -702,6 +727,35 @@ fn to_array(q: &UnitQuaternion<f32>) -> [f32; 4] {
 }
 
 /// A `[w, x, y, z]` array as a unit quaternion (normalised; identity if degenerate).
+/// Whether two sensors see one homogeneous field: norms within 10 % and dip angles (below the
+/// horizontal of each sensor's own up) within 5°.
+fn fields_agree(
+    m_a: &Vector3<f32>,
+    up_a: &Vector3<f32>,
+    m_b: &Vector3<f32>,
+    up_b: &Vector3<f32>,
+) -> bool {
+    let (na, nb) = (m_a.norm(), m_b.norm());
+    if !(na > 0.0 && nb > 0.0) || (na - nb).abs() > 0.1 * na.max(nb) {
+        return false;
+    }
+    let dip = |m: &Vector3<f32>, up: &Vector3<f32>, n: f32| {
+        libm::asinf((-up.dot(m) / n).clamp(-1.0, 1.0))
+    };
+    (dip(m_a, up_a, na) - dip(m_b, up_b, nb)).abs() < 5.0_f32.to_radians()
+}
+
+/// The angle (rad) about the unit axis `up` from `from` to `to`, both projected onto the plane
+/// perpendicular to it; `None` when either has almost no part in that plane.
+fn field_heading(from: &Vector3<f32>, to: &Vector3<f32>, up: &Vector3<f32>) -> Option<f32> {
+    let (a, b) = (from - up * up.dot(from), to - up * up.dot(to));
+    if a.norm_squared() < 1e-6 * from.norm_squared() || b.norm_squared() < 1e-6 * to.norm_squared()
+    {
+        return None;
+    }
+    Some(libm::atan2f(up.dot(&a.cross(&b)), a.dot(&b)))
+}
+
 /// World up (+z) in the sensor frame of a unit sensor → world quaternion `[w, x, y, z]`: the
 /// third row of its rotation matrix.
 fn up_in_sensor(q: &[f32; 4]) -> Vector3<f32> {
@@ -793,6 +847,7 @@ impl Tracker {
             w_seg: Vector3::zeros(),
             prev: None,
             w_sensor: Vector3::zeros(),
+            mag_sensor: Vector3::repeat(f32::NAN),
             prev_sensor: None,
             raw_missing: 0,
             missing_axes: 0,
@@ -826,6 +881,7 @@ impl Tracker {
             constrained_ok: false,
             fused_bias_rad_s: 0.0,
             fused_bias_spatial_rad_s: [Vector3::zeros(); 2],
+            fused_heading_ref_rad: None,
             flags: JointFlags(JointFlags::NOT_READY),
         }; MAX_LINKS];
         let mut sensors = [sensor; MAX_LINKS];
@@ -1036,6 +1092,7 @@ impl Tracker {
         state.last_t_us = Some(sample.t_us);
         state.w_seg = w_seg;
         state.w_sensor = w.into();
+        state.mag_sensor = sample.mag.into();
         state.raw_missing = missing;
         state.missing_axes = missing_eff;
         state.ever_missing_axes |= missing;
@@ -1331,6 +1388,7 @@ impl Tracker {
         st.estimator = None;
         st.constrained_angle_rad = f32::NAN;
         st.constrained_ok = false;
+        st.fused_heading_ref_rad = None;
     }
 
     /// Starts integrating joint `j` from its current relation.
@@ -1471,13 +1529,30 @@ impl Tracker {
         }
         let tau_s = self.cfg.fusion_tau_s;
         let (sc, sp) = (&self.sensors[c], &self.sensors[p]);
-        // FusedSpatial: world up in the two segment frames from the 6D filters.
+        // FusedSpatial: world up in the two segment frames from the 6D filters and, with
+        // `fusion_mag_heading`, the two latest magnetic fields in the segment frames once both
+        // filters have had fields, with whether both fields are undisturbed now.
         let spatial_fusion = fusion_on && self.joints[j].active == ActiveMethod::FusedSpatial;
+        let mut mags = None;
         let ups = match (sp.ori, sc.ori) {
-            (Some(op), Some(oc)) if spatial_fusion => Some((
-                self.chain.segments()[p].mount * up_in_sensor(&op.quat_6d),
-                self.chain.segments()[c].mount * up_in_sensor(&oc.quat_6d),
-            )),
+            (Some(op), Some(oc)) if spatial_fusion => {
+                let (mp, mc) = (
+                    self.chain.segments()[p].mount,
+                    self.chain.segments()[c].mount,
+                );
+                let (m_p, m_c) = (mp * sp.mag_sensor, mc * sc.mag_sensor);
+                if self.cfg.fusion_mag_heading
+                    && op.mag_seen
+                    && oc.mag_seen
+                    && m_p.iter().chain(&m_c).all(|v| v.is_finite())
+                {
+                    mags = Some((m_p, m_c, !op.mag_disturbed && !oc.mag_disturbed));
+                }
+                Some((
+                    mp * up_in_sensor(&op.quat_6d),
+                    mc * up_in_sensor(&oc.quat_6d),
+                ))
+            }
             _ => None,
         };
         let t_us = sc.last_t_us.unwrap_or(0);
@@ -1553,7 +1628,38 @@ impl Tracker {
                     // own frame, unlike their difference in either) integrates its share:
                     // b̂_ċ = −R_pcᵀ·e/τ², b̂_ṗ = e/τ². e has no part about the vertical, which
                     // gravity cannot see.
-                    let e = (st.spatial.q_pc * up_c).cross(&up_p);
+                    let mut e = (st.spatial.q_pc * up_c).cross(&up_p);
+                    // With magnetometers, ψ: the rotation about the parent's up that takes R_pc
+                    // to the 9D filters' relation. At the first step both filters have a field
+                    // (a 9-axis module's first sample) it replaces the gravity start's assumed
+                    // relative yaw: R_pc and the zero pose turn by ψ together, so the angles
+                    // since the start keep their zero. A declared relation keeps its heading:
+                    // ψ then is the reference. Afterwards ψ corrects R_pc while both fields are
+                    // undisturbed.
+                    let psi = mags.and_then(|(m_p, m_c, undisturbed)| {
+                        if !fields_agree(&m_p, &up_p, &m_c, &up_c) {
+                            return None;
+                        }
+                        let psi = field_heading(&(st.spatial.q_pc * m_c), &m_p, &up_p)?;
+                        Some((psi, undisturbed))
+                    });
+                    if let Some((psi, undisturbed)) = psi {
+                        let psi0 = match st.fused_heading_ref_rad {
+                            Some(r) => r,
+                            None if !st.declared => {
+                                let turn = axis_angle(&up_p, psi);
+                                st.spatial.q_pc = turn * st.spatial.q_pc;
+                                st.q_zero = turn * st.q_zero;
+                                st.flags.set(JointFlags::YAW_ASSUMED, false);
+                                0.0
+                            }
+                            None => psi,
+                        };
+                        st.fused_heading_ref_rad = Some(psi0);
+                        if undisturbed {
+                            e += up_p * wrap_pi(psi - psi0);
+                        }
+                    }
                     let k_i = dt / (tau_s * tau_s);
                     let [b_p, b_c] = &mut st.fused_bias_spatial_rad_s;
                     *b_c = (*b_c - st.spatial.q_pc.inverse_transform_vector(&e) * k_i)

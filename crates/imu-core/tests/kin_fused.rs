@@ -51,6 +51,8 @@ struct Scene {
     /// A 3-DOF joint (hip- or shoulder-like) instead of the hinge: [`Scene::joint`] turns about
     /// all three axes, and `axis`/`theta0` are unused.
     spherical: bool,
+    /// The sensors also carry magnetometers in a homogeneous field (else their `mag` is NaN).
+    magnetometers: bool,
 }
 
 impl Scene {
@@ -171,6 +173,13 @@ fn record(scene: &Scene, duration_s: f64, seed: u64, two_axis: bool, bias_deg_s:
                 };
                 pair[i].acc_m_s2[a] = (f[a] + 0.03 * rng.normal()) as f32;
             }
+            if scene.magnetometers {
+                // North-east-up field of 50 µT dipping 60° (arbitrary units are fine).
+                let m = quats[i].inverse_transform_vector(&Vector3::new(0.0, 0.25, -0.433));
+                for a in 0..3 {
+                    pair[i].mag[a] = (m[a] + 0.002 * rng.normal()) as f32;
+                }
+            }
         }
         out.samples.push(pair);
         out.truth_rad.push(scene.theta(t) - scene.theta0);
@@ -262,6 +271,7 @@ fn scene() -> Scene {
         theta0: 0.5,
         z_down: false,
         spherical: false,
+        magnetometers: false,
     }
 }
 
@@ -410,8 +420,12 @@ struct SphericalRun {
     method: ActiveMethod,
 }
 
-fn run_spherical(rec: &Recording, method: Option<JointMethod>) -> SphericalRun {
-    let mut tr = Tracker::new(&spherical_chain(method), &TrackerConfig::default()).unwrap();
+fn run_spherical(
+    rec: &Recording,
+    method: Option<JointMethod>,
+    cfg: &TrackerConfig,
+) -> SphericalRun {
+    let mut tr = Tracker::new(&spherical_chain(method), cfg).unwrap();
     let mut err_deg = Vec::with_capacity(rec.samples.len());
     let mut incl_err_deg = Vec::with_capacity(rec.samples.len());
     let mut corrected = 0usize;
@@ -476,8 +490,8 @@ fn fused_spherical_joint_keeps_its_inclination_where_the_differential_method_dri
     };
     for seed in [1u64, 2] {
         let rec = record(&scene, duration_s, seed, false, 0.5);
-        let best = run_spherical(&rec, None);
-        let thesis = run_spherical(&rec, Some(JointMethod::Thesis));
+        let best = run_spherical(&rec, None, &TrackerConfig::default());
+        let thesis = run_spherical(&rec, Some(JointMethod::Thesis), &TrackerConfig::default());
         assert_eq!(best.method, ActiveMethod::FusedSpatial);
         assert_eq!(thesis.method, ActiveMethod::ThesisSpatial);
         let last = duration_s - 60.0;
@@ -516,14 +530,66 @@ fn fused_spherical_joint_keeps_its_inclination_where_the_differential_method_dri
 }
 
 #[test]
+fn fused_spherical_joint_with_magnetometer_heading_stays_drift_free() {
+    // As above, with a magnetometer on each sensor in a homogeneous field and
+    // `fusion_mag_heading` on: the two fields make the rotation about the vertical observable
+    // too (and the start's relative yaw, 11° here, is measured instead of assumed), so the whole
+    // joint rotation stays bounded. Off (the default), the magnetometers change nothing.
+    let duration_s = 240.0;
+    let scene = Scene {
+        spherical: true,
+        magnetometers: true,
+        ..scene()
+    };
+    let mag_on = TrackerConfig {
+        fusion_mag_heading: true,
+        ..TrackerConfig::default()
+    };
+    for seed in [1u64, 2] {
+        let rec = record(&scene, duration_s, seed, false, 0.5);
+        let on = run_spherical(&rec, None, &mag_on);
+        let off = run_spherical(&rec, None, &TrackerConfig::default());
+        let last = duration_s - 60.0;
+        let (on_last, off_last) = (
+            rms_between(&on.err_deg, last, duration_s),
+            rms_between(&off.err_deg, last, duration_s),
+        );
+        let on_all = rms_between(&on.err_deg, 0.0, duration_s);
+        println!(
+            "spherical with magnetometers, seed {seed}: last minute rotation RMSE with the \
+             magnetometer heading {on_last:.2}°, without {off_last:.1}°; whole run with \
+             {on_all:.2}°"
+        );
+        assert!(on_last < 3.0, "seed {seed}: rotation RMSE {on_last}°");
+        assert!(
+            off_last > 10.0 * on_last,
+            "seed {seed}: {off_last}° vs {on_last}°"
+        );
+        // Without the option the joint does not read the fields: the same recording with the
+        // magnetometers removed gives the same angles, bit for bit.
+        let mut stripped = Recording {
+            samples: rec.samples.clone(),
+            truth_rad: rec.truth_rad.clone(),
+            truth_rot: rec.truth_rot.clone(),
+            ups: rec.ups.clone(),
+        };
+        for s in stripped.samples.iter_mut().flatten() {
+            s.mag = [f32::NAN; 3];
+        }
+        let stripped = run_spherical(&stripped, None, &TrackerConfig::default());
+        assert_eq!(stripped.err_deg, off.err_deg, "seed {seed}");
+    }
+}
+
+#[test]
 fn fused_spherical_joint_with_two_axis_gyros_is_the_pure_differential_method() {
     let scene = Scene {
         spherical: true,
         ..scene()
     };
     let rec = record(&scene, 30.0, 3, true, 0.5);
-    let best = run_spherical(&rec, None);
-    let thesis = run_spherical(&rec, Some(JointMethod::Thesis));
+    let best = run_spherical(&rec, None, &TrackerConfig::default());
+    let thesis = run_spherical(&rec, Some(JointMethod::Thesis), &TrackerConfig::default());
     assert_eq!(best.method, ActiveMethod::FusedSpatial);
     assert_eq!(best.corrected_share, 0.0);
     assert_eq!(best.err_deg, thesis.err_deg);

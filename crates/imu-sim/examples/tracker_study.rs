@@ -28,6 +28,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             },
         ),
         (
+            "best, gravity start, mag heading",
+            TrackerConfig {
+                start: StartPose::Gravity { gate: 0.05 },
+                fusion_mag_heading: true,
+                ..TrackerConfig::best()
+            },
+        ),
+        (
             "thesis joints, Heun",
             TrackerConfig {
                 default_method: JointMethod::Thesis,

@@ -34,6 +34,9 @@ pub struct OriOutput {
     pub mag_disturbed: bool,
     /// Rotation (rad) about world z from the 6D frame to the 9D frame (`quat = Rz(δ)·quat_6d`).
     pub heading_offset_rad: f32,
+    /// Whether the filter has had magnetometer readings: `quat`'s heading is then referenced to
+    /// the magnetic field (trust it while `mag_disturbed` is clear).
+    pub mag_seen: bool,
 }
 
 impl OriOutput {
@@ -48,6 +51,7 @@ impl OriOutput {
         acc_disturbed: false,
         mag_disturbed: false,
         heading_offset_rad: 0.0,
+        mag_seen: false,
     };
 }
 
@@ -690,6 +694,7 @@ impl OriFilter {
         out.acc_disturbed = self.state.acc_disturbed;
         out.mag_disturbed = self.state.mag_seen && self.state.mag_disturbed;
         out.heading_offset_rad = self.state.heading_rad;
+        out.mag_seen = self.state.mag_seen;
     }
 
     /// Starts an empty correction block.
