@@ -200,7 +200,8 @@
 //! [`Tracker::update`] is O(1) in the chain size: it advances the sensor's own state and the
 //! joints that touch it. World orientations are composed when queried (O(depth) per segment,
 //! O(n) for [`Tracker::segment_poses`]). No heap; the state is a fixed-size struct (about
-//! 40 KB with the 32 per-sensor filters — keep it in a `static` on a microcontroller).
+//! 50 KB with the 32 per-sensor filters, 49 944 B on the Cortex-M4F in BENCHMARKS.md — keep it
+//! in a `static` on a microcontroller).
 //!
 //! # Outputs
 //! [`Tracker::sensor_quat`] (sensor → world, `[w, x, y, z]`), [`Tracker::segment_quat`],
