@@ -193,23 +193,23 @@ fn record(scene: &Scene, duration_s: f64, seed: u64, two_axis: bool, bias_deg_s:
     out
 }
 
-fn chain(axis: [f32; 3], method: Option<JointMethod>) -> ChainSpec {
+/// Two segments (one sensor each) joined by one joint of `kind`.
+fn two_segment_chain(kind: JointKind, method: Option<JointMethod>) -> ChainSpec {
     let mut b = ChainBuilder::new();
     b.add_segment(&SegmentDef::new("upper", "s0").length_m(0.4))
         .unwrap();
     b.add_segment(&SegmentDef::new("lower", "s1").length_m(0.3))
         .unwrap();
-    let mut j = JointDef::new(
-        "knee",
-        "upper",
-        "lower",
-        JointKind::Hinge { axis: Some(axis) },
-    );
+    let mut j = JointDef::new("joint", "upper", "lower", kind);
     if let Some(m) = method {
         j = j.method(m);
     }
     b.add_joint(&j).unwrap();
     b.build().unwrap()
+}
+
+fn chain(axis: [f32; 3], method: Option<JointMethod>) -> ChainSpec {
+    two_segment_chain(JointKind::Hinge { axis: Some(axis) }, method)
 }
 
 struct Run {
@@ -396,20 +396,6 @@ fn gravity_start_of_z_down_sensors_does_not_use_an_unconverged_filter() {
     }
 }
 
-fn spherical_chain(method: Option<JointMethod>) -> ChainSpec {
-    let mut b = ChainBuilder::new();
-    b.add_segment(&SegmentDef::new("pelvis", "s0").length_m(0.4))
-        .unwrap();
-    b.add_segment(&SegmentDef::new("thigh", "s1").length_m(0.3))
-        .unwrap();
-    let mut j = JointDef::new("hip", "pelvis", "thigh", JointKind::Spherical);
-    if let Some(m) = method {
-        j = j.method(m);
-    }
-    b.add_joint(&j).unwrap();
-    b.build().unwrap()
-}
-
 struct SphericalRun {
     /// Rotation error of the reported angles against the truth (degrees, per sample).
     err_deg: Vec<f64>,
@@ -425,7 +411,7 @@ fn run_spherical(
     method: Option<JointMethod>,
     cfg: &TrackerConfig,
 ) -> SphericalRun {
-    let mut tr = Tracker::new(&spherical_chain(method), cfg).unwrap();
+    let mut tr = Tracker::new(&two_segment_chain(JointKind::Spherical, method), cfg).unwrap();
     let mut err_deg = Vec::with_capacity(rec.samples.len());
     let mut incl_err_deg = Vec::with_capacity(rec.samples.len());
     let mut corrected = 0usize;
