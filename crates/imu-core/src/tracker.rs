@@ -461,10 +461,11 @@ pub enum ActiveMethod {
     /// while a sensor of the joint has a 2-axis gyro.
     Fused,
     /// Spherical joint (or hinge until its axis is known): the differential method on SO(3),
-    /// its rates net of the two filters' gyro-bias estimates, corrected slowly toward the
-    /// inclinations of the two 6D filters (complementary filter,
-    /// [`TrackerConfig::fusion_tau_s`]); exactly [`ActiveMethod::ThesisSpatial`] while a sensor
-    /// of the joint has a 2-axis gyro.
+    /// corrected slowly toward the inclinations of the two 6D filters, with the gyro biases that
+    /// correction learns leaving the rates (complementary filter,
+    /// [`TrackerConfig::fusion_tau_s`]; optionally the magnetometers' heading too,
+    /// [`TrackerConfig::fusion_mag_heading`]); exactly [`ActiveMethod::ThesisSpatial`] while a
+    /// sensor of the joint has a 2-axis gyro.
     FusedSpatial,
 }
 
@@ -673,9 +674,9 @@ struct JointState {
     /// FusedSpatial: the gyro biases the correction learned, `[parent, child]`, each in its
     /// segment frame (rad/s).
     fused_bias_spatial_rad_s: [Vector3<f32>; 2],
-    /// FusedSpatial: the heading (about the parent's up, rad) from `R_pc` to the 9D filters'
-    /// relation when both first followed an undisturbed field; `None` before (and after a new
-    /// relation is set).
+    /// FusedSpatial with `fusion_mag_heading`: the reference of the fields' heading ψ (rad; 0
+    /// once the start's assumed yaw was replaced, ψ at that step for a declared relation);
+    /// `None` before both sensors had fields, and after a new relation is set.
     fused_heading_ref_rad: Option<f32>,
     flags: JointFlags,
 }
@@ -1630,8 +1631,9 @@ impl Tracker {
                     // b̂_ċ = −R_pcᵀ·e/τ², b̂_ṗ = e/τ². e has no part about the vertical, which
                     // gravity cannot see.
                     let mut e = (st.spatial.q_pc * up_c).cross(&up_p);
-                    // With magnetometers, ψ: the rotation about the parent's up that takes R_pc
-                    // to the 9D filters' relation. At the first step both filters have a field
+                    // With magnetometers, ψ: the rotation about the parent's up that takes the
+                    // child's field, carried by R_pc, onto the parent's (one homogeneous field
+                    // seen from both segments). At the first step both filters have a field
                     // (a 9-axis module's first sample) it replaces the gravity start's assumed
                     // relative yaw: R_pc and the zero pose turn by ψ together, so the angles
                     // since the start keep their zero. A declared relation keeps its heading:
