@@ -212,6 +212,13 @@ fn chain(axis: [f32; 3], method: Option<JointMethod>) -> ChainSpec {
     two_segment_chain(JointKind::Hinge { axis: Some(axis) }, method)
 }
 
+/// Whether joint 0's latest step corrected toward the filters.
+fn fusion_corrected(tr: &Tracker) -> bool {
+    tr.joint_flags(0)
+        .unwrap()
+        .contains(JointFlags::FUSION_CORRECTED)
+}
+
 struct Run {
     angle_rad: Vec<f64>,
     method: ActiveMethod,
@@ -232,13 +239,7 @@ fn run(rec: &Recording, axis: [f32; 3], method: Option<JointMethod>, cfg: &Track
             panic!("hinge expected");
         };
         angle_rad.push(f64::from(a));
-        if tr
-            .joint_flags(0)
-            .unwrap()
-            .contains(JointFlags::FUSION_CORRECTED)
-        {
-            corrected += 1;
-        }
+        corrected += usize::from(fusion_corrected(&tr));
     }
     Run {
         angle_rad,
@@ -434,13 +435,7 @@ fn run_spherical(
         let r_pc = tr.joint_rotation(0).unwrap();
         let r_pc = UnitQuaternion::from_quaternion(r_pc.quaternion().cast::<f64>());
         incl_err_deg.push((r_pc * up_c).angle(up_p).to_degrees());
-        if tr
-            .joint_flags(0)
-            .unwrap()
-            .contains(JointFlags::FUSION_CORRECTED)
-        {
-            corrected += 1;
-        }
+        corrected += usize::from(fusion_corrected(&tr));
     }
     SphericalRun {
         err_deg,
