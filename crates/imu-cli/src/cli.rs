@@ -123,18 +123,38 @@ pub struct InfoArgs {
 pub struct CalibrateArgs {
     /// Recording that starts at rest (and, for axes, contains a single-axis move).
     pub input: PathBuf,
-    /// Rest segment, seconds from the start of the recording: START:END.
-    #[arg(long, default_value = "0:2", value_name = "START:END")]
+    /// Rest segment, seconds from the start of the recording: START:END, or `none` (no gyro
+    /// bias or noise is measured; e.g. with --mag on a recording that never rests).
+    #[arg(long, default_value = "0:2", value_name = "START:END|none")]
     pub rest: String,
     /// Single-axis move segment (one joint or one sensor turning about one axis): START:END.
     #[arg(long = "move", value_name = "START:END")]
     pub move_segment: Option<String>,
+    /// Magnetometer segment: each sensor with a magnetometer turned through as many
+    /// orientations as possible (e.g. figure eights), away from iron: START:END. Fits the
+    /// hard-iron offset and, when the motion is rich enough, the soft-iron matrix.
+    #[arg(long = "mag", value_name = "START:END")]
+    pub mag_segment: Option<String>,
+    /// Magnetometer model fitted on the --mag segment.
+    #[arg(long, value_enum, default_value_t = MagFitArg::Auto, requires = "mag_segment")]
+    pub mag_model: MagFitArg,
     /// Output calibration file (TOML).
     #[arg(long, short, value_name = "CAL.toml")]
     pub out: PathBuf,
     /// Processing options (the chain gives the joints whose axes are calibrated).
     #[command(flatten)]
     pub processing: ProcessingArgs,
+}
+
+/// `calibrate --mag-model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MagFitArg {
+    /// Hard and soft iron when the motion covers enough orientations, else hard iron only.
+    Auto,
+    /// Hard-iron offset only (sphere fit).
+    Hard,
+    /// Hard-iron offset and soft-iron matrix (ellipsoid fit); refused without rich motion.
+    Soft,
 }
 
 #[cfg(test)]

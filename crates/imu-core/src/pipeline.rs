@@ -180,16 +180,34 @@ pub struct Calibration {
     pub acc_rest_mean_m_s2: Vec3,
     /// Accelerometer noise variance per axis, (m/s²)²; `NAN` = unknown.
     pub acc_var_m2_s4: Vec3,
+    /// Magnetometer hard-iron offset `b` per axis, in the magnetometer's unit, sensor frame
+    /// (`[0; 3]`: none). The output field is `W·(m − b)`
+    /// ([`crate::calib::magnetic`] fits both from motion).
+    pub mag_hard_iron: Vec3,
+    /// Magnetometer soft-iron correction `W`, row-major (identity: none).
+    pub mag_soft_iron: [[f32; 3]; 3],
 }
 
+/// The identity matrix: no soft-iron correction.
+pub const MAG_SOFT_IRON_NONE: [[f32; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
 impl Calibration {
-    /// Zero bias, everything else unknown.
+    /// Zero bias, everything else unknown, no magnetometer correction.
     pub const NONE: Self = Self {
         gyr_bias_rad_s: [0.0; 3],
         gyr_var_rad2_s2: [f32::NAN; 3],
         acc_rest_mean_m_s2: [f32::NAN; 3],
         acc_var_m2_s4: [f32::NAN; 3],
+        mag_hard_iron: [0.0; 3],
+        mag_soft_iron: MAG_SOFT_IRON_NONE,
     };
+
+    /// Whether the magnetometer fields change a reading (finite and not the identity).
+    pub fn corrects_mag(&self) -> bool {
+        let finite = self.mag_hard_iron.iter().all(|v| v.is_finite())
+            && self.mag_soft_iron.iter().flatten().all(|v| v.is_finite());
+        finite && (self.mag_hard_iron != [0.0; 3] || self.mag_soft_iron != MAG_SOFT_IRON_NONE)
+    }
 }
 
 impl Default for Calibration {
@@ -212,6 +230,7 @@ impl From<&StaticCalibration> for Calibration {
             gyr_var_rad2_s2: c.gyr_var_rad2_s2,
             acc_rest_mean_m_s2: c.acc_mean_m_s2,
             acc_var_m2_s4: c.acc_var_m2_s4,
+            ..Self::NONE
         }
     }
 }
@@ -735,6 +754,8 @@ pub struct ModulePipeline {
     bias_learn_s: f32,
     /// [`BiasTracking::FirstRest`]: the first rest with bias learning has ended.
     bias_first_rest_over: bool,
+    /// The calibration corrects the magnetometer ([`Calibration::corrects_mag`]).
+    mag_corrected: bool,
 }
 
 impl ModulePipeline {
@@ -769,6 +790,7 @@ impl ModulePipeline {
             bias_known: false,
             bias_learn_s: 0.0,
             bias_first_rest_over: false,
+            mag_corrected: false,
         };
         p.set_calibration(&config.calibration);
         p
@@ -803,6 +825,7 @@ impl ModulePipeline {
             }
         }
         self.calibration = c;
+        self.mag_corrected = c.corrects_mag();
         self.bias_rad_s = c.gyr_bias_rad_s;
         // Calibration::NONE (zero bias, unknown variance) says nothing about the bias.
         self.bias_known = c.gyr_bias_rad_s.iter().any(|&b| b != 0.0)
@@ -935,8 +958,9 @@ impl ModulePipeline {
     }
 
     /// Stop collecting and evaluate the period against `criteria`. On success the result is
-    /// installed ([`set_calibration`](Self::set_calibration)) and returned; on refusal the
-    /// previous calibration stays. `None` when no collection was started.
+    /// installed ([`set_calibration`](Self::set_calibration), keeping the magnetometer
+    /// correction, which a rest cannot measure) and returned; on refusal the previous
+    /// calibration stays. `None` when no collection was started.
     pub fn finish_calibration(
         &mut self,
         criteria: &CalibrationCriteria,
@@ -944,7 +968,11 @@ impl ModulePipeline {
         let cal = self.calibrator.take()?;
         let result = cal.finish(criteria);
         if let Ok(c) = &result {
-            self.set_calibration(&Calibration::from(c));
+            self.set_calibration(&Calibration {
+                mag_hard_iron: self.calibration.mag_hard_iron,
+                mag_soft_iron: self.calibration.mag_soft_iron,
+                ..Calibration::from(c)
+            });
         }
         Some(result)
     }
@@ -1158,13 +1186,21 @@ impl ModulePipeline {
             acc_valid
         };
 
-        // Magnetometer: pass through, infinities are invalid.
+        // Magnetometer: infinities are invalid; the calibration's hard- and soft-iron
+        // correction applies to a complete reading.
         let mut mag_out = mag_in;
         for m in &mut mag_out {
             if m.is_infinite() {
                 *m = f32::NAN;
                 flags.insert(SampleFlags::INVALID_VALUE);
             }
+        }
+        if self.mag_corrected && mag_out.iter().all(|v| v.is_finite()) {
+            mag_out = crate::calib::magnetic::apply(
+                &self.calibration.mag_hard_iron,
+                &self.calibration.mag_soft_iron,
+                mag_out,
+            );
         }
 
         // Rest detection on the median output before bias removal, so that an unknown
@@ -1348,6 +1384,48 @@ mod tests {
             off.gyro_kf_angle_rad().iter().all(|a| a.is_nan()),
             "not run: no angle"
         );
+    }
+
+    #[test]
+    fn magnetometer_correction_applies_and_survives_a_rest_calibration() {
+        let w = [[1.1, 0.02, 0.0], [0.02, 0.9, 0.0], [0.0, 0.0, 1.0]];
+        let cal = Calibration {
+            mag_hard_iron: [10.0, -5.0, 2.0],
+            mag_soft_iron: w,
+            ..Calibration::NONE
+        };
+        assert!(cal.corrects_mag() && !Calibration::NONE.corrects_mag());
+        let mut p = ModulePipeline::new(PipelineConfig {
+            calibration: cal,
+            ..PipelineConfig::default()
+        });
+        let mut s = ImuSample::empty(1000);
+        s.acc_m_s2 = [0.0, 0.0, 9.81];
+        s.gyr_rad_s = [0.0; 3];
+        s.mag = [30.0, 5.0, -40.0];
+        let expect = [1.1 * 20.0 + 0.02 * 10.0, 0.02 * 20.0 + 0.9 * 10.0, -42.0];
+        let out = p.process_sample(&s).unwrap();
+        for i in 0..3 {
+            assert!((out.mag[i] - expect[i]).abs() < 1e-4, "{:?}", out.mag);
+        }
+        // An incomplete reading is passed on as it is (no made-up axes).
+        s.t_us += 1000;
+        s.mag = [30.0, f32::NAN, -40.0];
+        assert_eq!(p.process_sample(&s).unwrap().mag[0], 30.0);
+        // A rest calibration measures bias and noise, and keeps the magnetometer fields.
+        p.start_calibration();
+        for k in 0..2000u64 {
+            s.t_us = 10_000 + k * 1000;
+            s.gyr_rad_s = [0.01 + 1e-4 * (k % 3) as f32, -0.02, 0.005];
+            s.mag = [30.0, 5.0, -40.0];
+            p.process_sample(&s).unwrap();
+        }
+        p.finish_calibration(&CalibrationCriteria::default())
+            .unwrap()
+            .unwrap();
+        let c = p.calibration();
+        assert!((c.gyr_bias_rad_s[0] - 0.0101).abs() < 1e-3, "{c:?}");
+        assert_eq!((c.mag_hard_iron, c.mag_soft_iron), ([10.0, -5.0, 2.0], w));
     }
 
     #[test]

@@ -15,12 +15,19 @@
 //!                                         # move, unit, sensor frame
 //! mount = [1.0, 0.0, 0.0, 0.0]            # optional: sensor -> segment rotation [w,x,y,z],
 //!                                         # overrides the chain's `mount`
+//! mag_hard_iron = [12.1, -3.4, 30.2]      # optional: magnetometer offset b (its own unit)
+//! mag_soft_iron = [[1.02, 0.01, 0.0], [0.01, 0.97, 0.0], [0.0, 0.0, 1.01]]
+//!                                         # optional: soft-iron matrix W (row-major); the
+//!                                         # pipeline's field is W·(m − b)
+//! mag_field_norm = 49.8                   # optional, informational: ‖W·(m − b)‖ of the fit
+//! mag_residual_rel = 0.004                # optional, informational: its relative RMS spread
 //!
 //! [joint.elbow]
 //! axis = [1.0, 0.0, 0.0]                  # hinge axis, unit, child segment frame (overrides the
 //!                                         # chain's `axis`)
 //! ```
-//! The first four keys are H2's [`imu_core::pipeline::Calibration`] field by field.
+//! The first four keys and the two `mag_` matrices are [`imu_core::pipeline::Calibration`]
+//! field by field (absent matrices: no magnetometer correction).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -55,6 +62,18 @@ pub struct SensorCalibration {
     /// Sensor → segment rotation `[w, x, y, z]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mount: Option<[f32; 4]>,
+    /// Magnetometer hard-iron offset `b`, the magnetometer's unit, sensor frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mag_hard_iron: Option<[f32; 3]>,
+    /// Magnetometer soft-iron correction `W`, row-major (`W·(m − b)`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mag_soft_iron: Option<[[f32; 3]; 3]>,
+    /// Field magnitude after the correction (informational).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mag_field_norm: Option<f32>,
+    /// Relative RMS spread of the corrected magnitude over the fit's samples (informational).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mag_residual_rel: Option<f32>,
 }
 
 impl SensorCalibration {
@@ -68,6 +87,10 @@ impl SensorCalibration {
             rest_samples: None,
             move_axis: None,
             mount: None,
+            mag_hard_iron: c.corrects_mag().then_some(c.mag_hard_iron),
+            mag_soft_iron: c.corrects_mag().then_some(c.mag_soft_iron),
+            mag_field_norm: None,
+            mag_residual_rel: None,
         }
     }
 
@@ -80,6 +103,10 @@ impl SensorCalibration {
             gyr_var_rad2_s2: self.gyr_var_rad2_s2,
             acc_rest_mean_m_s2: self.acc_rest_mean_m_s2,
             acc_var_m2_s4: self.acc_var_m2_s4,
+            mag_hard_iron: self.mag_hard_iron.unwrap_or([0.0; 3]),
+            mag_soft_iron: self
+                .mag_soft_iron
+                .unwrap_or(imu_core::pipeline::MAG_SOFT_IRON_NONE),
         }
     }
 }
@@ -150,6 +177,37 @@ impl CalibrationFile {
                 key: "version".into(),
                 message: format!("version {} is not supported (this tool reads 1)", f.version),
             });
+        }
+        for (name, c) in &f.sensor {
+            let bad = |key: &str, message: String| Error::Toml {
+                path: path.to_path_buf(),
+                line: None,
+                key: format!("sensor.{name}.{key}"),
+                message,
+            };
+            if let Some(b) = c.mag_hard_iron {
+                if !b.iter().all(|v| v.is_finite()) {
+                    return Err(bad(
+                        "mag_hard_iron",
+                        format!("{b:?}: every value must be finite"),
+                    ));
+                }
+            }
+            if let Some(w) = c.mag_soft_iron {
+                if !w.iter().flatten().all(|v| v.is_finite()) {
+                    return Err(bad(
+                        "mag_soft_iron",
+                        format!("{w:?}: every value must be finite"),
+                    ));
+                }
+                let det = nalgebra::Matrix3::from_fn(|r, k| f64::from(w[r][k])).determinant();
+                if det <= 1e-6 {
+                    return Err(bad(
+                        "mag_soft_iron",
+                        format!("{w:?}: determinant {det:.3e}, a correction needs a positive one"),
+                    ));
+                }
+            }
         }
         Ok(f)
     }
@@ -238,6 +296,40 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("key 'format'"), "{e}");
+    }
+
+    #[test]
+    fn magnetometer_fields_round_trip_and_are_checked() {
+        let w = [[1.02, 0.01, 0.0], [0.01, 0.97, 0.0], [0.0, 0.0, 1.01]];
+        let mut f = CalibrationFile::default();
+        let mut c = SensorCalibration::from_pipeline(&Calibration::NONE);
+        assert_eq!((c.mag_hard_iron, c.mag_soft_iron), (None, None));
+        c.mag_hard_iron = Some([12.0, -3.5, 30.25]);
+        c.mag_soft_iron = Some(w);
+        c.mag_field_norm = Some(49.5);
+        f.sensor.insert("imu".into(), c);
+        let text = f.to_toml();
+        let back = CalibrationFile::parse(Path::new("c.toml"), &text).unwrap();
+        let p = back.sensor["imu"].pipeline();
+        assert_eq!((p.mag_hard_iron, p.mag_soft_iron), ([12.0, -3.5, 30.25], w));
+        assert_eq!(SensorCalibration::from_pipeline(&p).mag_soft_iron, Some(w));
+        // A file without them: no correction.
+        let none = SensorCalibration::from_pipeline(&Calibration::NONE).pipeline();
+        assert!(!none.corrects_mag());
+        let e = CalibrationFile::parse(Path::new("c.toml"), &text.replace("0.97", "-0.97"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sensor.imu.mag_soft_iron") && e.contains("determinant"),
+            "{e}"
+        );
+        let e = CalibrationFile::parse(Path::new("c.toml"), &text.replace("-3.5", "nan"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sensor.imu.mag_hard_iron") && e.contains("finite"),
+            "{e}"
+        );
     }
 
     #[test]

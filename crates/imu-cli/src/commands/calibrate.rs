@@ -4,14 +4,19 @@
 //! mount when the chain declares the hinge axis (H3's Wahba/Kabsch alignment of the measured axis
 //! to the declared one), else the hinge axis itself. Hinges that the chain gives no axis and that
 //! no move segment calibrated get the axis the session estimated from the whole recording's
-//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). Written as the
-//! calibration file `record`, `replay` and the GUI accept.
+//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). From a
+//! magnetometer segment (`--mag`), each magnetometer's hard-iron offset and soft-iron matrix
+//! (`imu_core::calib::magnetic`; fitted twice, the second time without the readings the first
+//! fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
+//! file `record`, `replay` and the GUI accept.
 
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
+use imu_core::calib::CalibError;
 use imu_core::calib::alignment::{AlignmentAccumulator, DEFAULT_MIN_RATIO};
 use imu_core::calib::hinge::HingeVerdict;
+use imu_core::calib::magnetic::{MagCalibrator, MagCriteria, MagModel};
 use imu_core::chain::Kind;
 use imu_core::pipeline::Calibration;
 use imu_core::rest::{CalibrationCriteria, StaticCalibrator};
@@ -20,7 +25,7 @@ use imu_io::session::{Session, SessionConfig};
 use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
-use crate::cli::CalibrateArgs;
+use crate::cli::{CalibrateArgs, MagFitArg};
 use crate::commands::replay::hinge_axes_over_file;
 use crate::common::session_config;
 
@@ -45,12 +50,26 @@ pub fn parse_window(s: &str, what: &str) -> Result<(f64, f64)> {
 
 /// Entry point.
 pub fn run(a: &CalibrateArgs) -> Result<()> {
-    let rest = parse_window(&a.rest, "rest")?;
+    // `--rest none`: no gyro bias or noise (e.g. a magnetometer-only calibration of a
+    // recording that never rests); the file then says "unknown" for them.
+    let rest = if a.rest.trim().eq_ignore_ascii_case("none") {
+        None
+    } else {
+        Some(parse_window(&a.rest, "rest")?)
+    };
     let mv = a
         .move_segment
         .as_deref()
         .map(|m| parse_window(m, "move"))
         .transpose()?;
+    let mag_window = a
+        .mag_segment
+        .as_deref()
+        .map(|m| parse_window(m, "mag"))
+        .transpose()?;
+    if rest.is_none() && mv.is_none() && mag_window.is_none() {
+        bail!("--rest none without --move or --mag: nothing to calibrate");
+    }
     let mut source = open_file(&a.input)?;
     let mut cfg = session_config(&a.processing, source.as_ref())?;
     cfg.collect_ticks = true;
@@ -67,6 +86,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
     let mut calibrators: Vec<StaticCalibrator> = Vec::new();
     let mut moves: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut mags: Vec<Vec<[f32; 3]>> = Vec::new();
     let mut biases: Vec<Option<[f32; 3]>> = Vec::new();
     let mut t_first: Option<f64> = None;
     let mut finished_rest = false;
@@ -78,6 +98,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
             if calibrators.len() < n {
                 calibrators.resize_with(n, StaticCalibrator::new);
                 moves.resize_with(n, Vec::new);
+                mags.resize_with(n, Vec::new);
                 biases.resize(n, None);
             }
             // (A stale record repeats the module's previous sample: not a new reading.)
@@ -91,7 +112,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                 .filter(|s| !stale(s))
             {
                 let c = &s.clean;
-                if t >= rest.0 && t <= rest.1 {
+                if rest.is_some_and(|(r0, r1)| t >= r0 && t <= r1) {
                     calibrators[s.sensor].push(c.t_us, c.gyr_rad_s, c.acc_m_s2);
                 }
                 if let Some((m0, m1)) = mv {
@@ -99,8 +120,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                         moves[s.sensor].push(c.gyr_rad_s);
                     }
                 }
+                if let Some((m0, m1)) = mag_window {
+                    if t >= m0 && t <= m1 && c.mag.iter().all(|v| v.is_finite()) {
+                        mags[s.sensor].push(c.mag);
+                    }
+                }
             }
-            if t > rest.1 {
+            if rest.is_none_or(|(_, r1)| t > r1) {
                 finished_rest = true;
             }
         }
@@ -111,11 +137,8 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     }
     session.finish()?;
     handle(&mut session);
-    if !finished_rest {
-        eprintln!(
-            "note: the recording ends before the rest segment does ({:.3} s)",
-            rest.1
-        );
+    if let (false, Some((_, r1))) = (finished_rest, rest) {
+        eprintln!("note: the recording ends before the rest segment does ({r1:.3} s)");
     }
     let names = session.sensor_names();
     let mut file = CalibrationFile::default();
@@ -124,17 +147,20 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
         let Some(cal) = calibrators.get(i) else {
             continue;
         };
-        let sc = cal.finish(&criteria).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: sensor '{name}': rest segment {:.3}..{:.3} s refused as a calibration: {e}",
-                a.input.display(),
-                rest.0,
-                rest.1
-            )
-        })?;
-        let pc = Calibration::from(&sc);
+        let (pc, rest_samples) = match rest {
+            Some((r0, r1)) => {
+                let sc = cal.finish(&criteria).map_err(|e| {
+                    anyhow::anyhow!(
+                        "{}: sensor '{name}': rest segment {r0:.3}..{r1:.3} s refused as a calibration: {e}",
+                        a.input.display(),
+                    )
+                })?;
+                (Calibration::from(&sc), Some(sc.samples))
+            }
+            None => (Calibration::NONE, None),
+        };
         let mut entry = SensorCalibration::from_pipeline(&pc);
-        entry.rest_samples = Some(sc.samples);
+        entry.rest_samples = rest_samples;
         biases[i] = Some(pc.gyr_bias_rad_s);
         if mv.is_some() {
             let corrected: Vec<[f32; 3]> = moves[i]
@@ -144,6 +170,9 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
             entry.move_axis = principal_axis(&corrected);
         }
         file.sensor.insert(name.clone(), entry);
+    }
+    if let Some(window) = mag_window {
+        mag_calibration(a, window, &names, &mags, &mut file)?;
     }
     if mv.is_some() {
         let chain = session.chain().clone();
@@ -238,6 +267,106 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
         file.sensor.len(),
         file.joint.len()
     );
+    Ok(())
+}
+
+/// Each sensor's magnetometer fit over the `--mag` segment, into `file`. A sensor without
+/// magnetometer readings there is skipped; one whose fit is refused gets a line on stderr; an
+/// error when no sensor could be calibrated.
+fn mag_calibration(
+    a: &CalibrateArgs,
+    window: (f64, f64),
+    names: &[String],
+    mags: &[Vec<[f32; 3]>],
+    file: &mut CalibrationFile,
+) -> Result<()> {
+    let model = match a.mag_model {
+        MagFitArg::Auto => MagModel::Auto,
+        MagFitArg::Hard => MagModel::HardIron,
+        MagFitArg::Soft => MagModel::HardAndSoftIron,
+    };
+    let criteria = MagCriteria::default();
+    let mut done = 0;
+    let mut refused = Vec::new();
+    for (i, name) in names.iter().enumerate() {
+        let readings = mags.get(i).map_or(&[][..], Vec::as_slice);
+        if readings.is_empty() {
+            continue;
+        }
+        let fit_of = |keep: &dyn Fn(&[f32; 3]) -> bool, criteria: &MagCriteria| {
+            let mut c = MagCalibrator::new();
+            readings.iter().filter(|m| keep(m)).for_each(|m| {
+                c.push(*m);
+            });
+            c.fit(model, criteria)
+        };
+        // The first fit only finds the readings to drop: its residual is not judged.
+        let lenient = MagCriteria {
+            max_residual_rel: f32::INFINITY,
+            ..criteria
+        };
+        let fit = fit_of(&|_| true, &lenient).and_then(|first| {
+            let limit = (3.0 * first.residual_rel).max(0.01);
+            let second = fit_of(&|m| first.relative_error(*m).abs() <= limit, &criteria)?;
+            Ok((first, second))
+        });
+        match fit {
+            Ok((first, f)) => {
+                let Some(entry) = file.sensor.get_mut(name) else {
+                    continue;
+                };
+                entry.mag_hard_iron = Some(f.hard_iron);
+                entry.mag_soft_iron = Some(f.soft_iron);
+                entry.mag_field_norm = Some(f.field_norm);
+                entry.mag_residual_rel = Some(f.residual_rel);
+                let what = match f.model {
+                    MagModel::HardAndSoftIron => "hard and soft iron",
+                    _ => "hard iron",
+                };
+                eprintln!(
+                    "sensor '{name}': magnetometer {what} from {} of {} readings (spread {:.2}): \
+                     offset [{:.4}, {:.4}, {:.4}], field {:.4}, magnitude spread {:.2} % → {:.2} %",
+                    f.samples,
+                    first.samples,
+                    f.spread,
+                    f.hard_iron[0],
+                    f.hard_iron[1],
+                    f.hard_iron[2],
+                    f.field_norm,
+                    100.0 * first.residual_rel_before,
+                    100.0 * f.residual_rel
+                );
+                done += 1;
+            }
+            Err(e) => {
+                let hint = match e {
+                    CalibError::NotExcited { .. } => {
+                        " (spread of the readings: turn the sensor through more orientations)"
+                    }
+                    _ => "",
+                };
+                eprintln!("sensor '{name}': no magnetometer calibration: {e}{hint}");
+                refused.push(format!("'{name}': {e}{hint}"));
+            }
+        }
+    }
+    if done == 0 {
+        if refused.is_empty() {
+            bail!(
+                "{}: --mag {:.3}:{:.3}: no sensor has magnetometer readings in the segment",
+                a.input.display(),
+                window.0,
+                window.1
+            );
+        }
+        bail!(
+            "{}: --mag {:.3}:{:.3}: no magnetometer could be calibrated: {}",
+            a.input.display(),
+            window.0,
+            window.1,
+            refused.join("; ")
+        );
+    }
     Ok(())
 }
 

@@ -14,7 +14,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 #[path = "../common/mod.rs"]
 mod common;
 #[allow(unused_imports)] // each test file uses some of them
-pub use common::{bin, ok, ok_output, tmp};
+pub use common::{bin, fails, ok, ok_output, simulate, tmp};
 
 /// A file in `<workspace>/fixtures`.
 pub fn fixture(name: &str) -> PathBuf {
@@ -131,6 +131,23 @@ impl Table {
 /// Writes `src` without its `*.mag_*` columns (comments kept) to `dst`: the same recording for
 /// the 6D (magnetometer-free) filters.
 pub fn strip_mag(src: &Path, dst: &Path) {
+    let mut keep: Vec<bool> = Vec::new();
+    map_csv(src, dst, |header, fields| {
+        if keep.is_empty() {
+            keep = header.iter().map(|h| !h.contains(".mag_")).collect();
+        }
+        fields
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(f, _)| f.clone())
+            .collect()
+    });
+}
+
+/// Writes `src` (comments kept) to `dst` with every row's fields, the header included, passed
+/// through `row(header, fields)`.
+pub fn map_csv(src: &Path, dst: &Path, mut row: impl FnMut(&[String], &[String]) -> Vec<String>) {
     let f = File::open(src).unwrap();
     let r: Box<dyn Read> = if src.extension().is_some_and(|e| e == "gz") {
         Box::new(flate2::read::MultiGzDecoder::new(f))
@@ -138,22 +155,16 @@ pub fn strip_mag(src: &Path, dst: &Path) {
         Box::new(f)
     };
     let mut out = std::io::BufWriter::new(File::create(dst).unwrap());
-    let mut keep: Option<Vec<bool>> = None;
+    let mut header: Option<Vec<String>> = None;
     for line in BufReader::new(r).lines() {
         let line = line.unwrap();
-        if line.starts_with('#') && keep.is_none() {
+        if line.starts_with('#') && header.is_none() {
             writeln!(out, "{line}").unwrap();
             continue;
         }
-        let fields: Vec<&str> = line.split(',').collect();
-        let k = keep.get_or_insert_with(|| fields.iter().map(|h| !h.contains(".mag_")).collect());
-        let kept: Vec<&str> = fields
-            .iter()
-            .zip(k.iter())
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| *f)
-            .collect();
-        writeln!(out, "{}", kept.join(",")).unwrap();
+        let fields: Vec<String> = line.split(',').map(str::to_string).collect();
+        let h = header.get_or_insert_with(|| fields.clone());
+        writeln!(out, "{}", row(h, &fields).join(",")).unwrap();
     }
     out.flush().unwrap();
 }

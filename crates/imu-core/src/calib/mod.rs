@@ -10,6 +10,8 @@
 //!   (gyro constraint `‖ω₁ × j₁‖ = ‖ω₂ × j₂‖`, Seel et al. 2014; Olsson et al. 2020), over a
 //!   caller-provided slice, with a quality figure and a verdict when the motion was not rich
 //!   enough.
+//! - [`magnetic`]: magnetometer hard- and soft-iron calibration from readings taken while the
+//!   sensor is turned through many orientations (sphere or ellipsoid fit, streaming, no heap).
 //!
 //! Every solver returns a [`CalibError`] instead of a result it cannot support.
 
@@ -17,6 +19,7 @@ use core::fmt;
 
 pub mod alignment;
 pub mod hinge;
+pub mod magnetic;
 pub mod single_axis;
 
 /// Why a calibration could not produce a result.
@@ -48,6 +51,15 @@ pub enum CalibError {
     Degenerate,
     /// A numerical decomposition failed to converge.
     NoConvergence,
+    /// A fitted quantity lies outside what the model accepts as plausible.
+    OutOfRange {
+        /// What was fitted.
+        quantity: &'static str,
+        /// Its value.
+        value: f32,
+        /// The largest accepted value.
+        limit: f32,
+    },
 }
 
 impl fmt::Display for CalibError {
@@ -68,6 +80,14 @@ impl fmt::Display for CalibError {
             ),
             Self::Degenerate => f.write_str("calibration: degenerate input (zero rotation)"),
             Self::NoConvergence => f.write_str("calibration: numerical solver did not converge"),
+            Self::OutOfRange {
+                quantity,
+                value,
+                limit,
+            } => write!(
+                f,
+                "calibration: {quantity} {value:.3} is beyond the plausible {limit:.3}"
+            ),
         }
     }
 }

@@ -1,0 +1,242 @@
+//! `imu-cli calibrate --mag`: magnetometer hard- and soft-iron calibration from motion, end to
+//! end through the real binary, and what it gives the 9D orientation on replay.
+//!
+//! A known distortion `m' = D·m + b` (`b` = 20 / −15 / 10 in the recording's unit, `D`
+//! symmetric with 10 % scale errors and 5 % coupling) is put on the magnetometer columns of a real
+//! recording (the BROAD trial 06 excerpt in `fixtures/`, CC BY 4.0, Laidig et al. 2021) and of a
+//! simulated one. Uncorrected, the 9D heading is far off; `calibrate --mag` on the same
+//! recording (no ground truth used) must find `b` and bring the error back to what the
+//! undistorted recording gives.
+//!
+//! Measured when written (dev profile): BROAD 06 excerpt 9D total RMSE undistorted 3.44°,
+//! distorted 56.1°, distorted + calibration 2.62° (hard and soft iron; the excerpt's own small
+//! offsets are calibrated too); imu9-random (seed 1) 5.34° / 81.5° / 3.17° (hard iron only: the
+//! gimbal's motion spreads the readings less).
+
+mod real_common;
+
+use std::path::Path;
+
+use real_common::{fails, fixture, map_csv, ok_output, simulate, tmp};
+
+const D: [[f64; 3]; 3] = [[1.10, 0.05, 0.0], [0.05, 0.92, -0.03], [0.0, -0.03, 1.04]];
+const B: [f64; 3] = [20.0, -15.0, 10.0];
+
+/// `src` with `D·m + B` on every sensor's magnetometer columns.
+fn distort(src: &Path, dst: &Path) {
+    let mut cols: Vec<[usize; 3]> = Vec::new();
+    map_csv(src, dst, |header, fields| {
+        if cols.is_empty() {
+            for (i, h) in header.iter().enumerate() {
+                if let Some(p) = h.strip_suffix(".mag_x") {
+                    let at = |a: &str| header.iter().position(|c| *c == format!("{p}.mag_{a}"));
+                    cols.push([i, at("y").unwrap(), at("z").unwrap()]);
+                }
+            }
+            assert!(!cols.is_empty(), "{}: no magnetometer", src.display());
+        }
+        if fields == header {
+            return fields.to_vec();
+        }
+        let mut out = fields.to_vec();
+        for c in &cols {
+            let Ok(m) = c
+                .map(|i| fields[i].parse::<f64>())
+                .into_iter()
+                .collect::<Result<Vec<_>, _>>()
+            else {
+                continue; // an empty field: no reading in this row
+            };
+            for r in 0..3 {
+                let v = D[r][0] * m[0] + D[r][1] * m[1] + D[r][2] * m[2] + B[r];
+                out[c[r]] = format!("{v:.5}");
+            }
+        }
+        out
+    });
+}
+
+/// The 9D total RMSE of `imu-cli replay INPUT --out DIR/… EXTRA…` from its error table.
+fn total_deg(input: &Path, dir: &Path, extra: &[&str]) -> f64 {
+    let out = dir.join("estimates.csv");
+    let mut args = vec![
+        "replay",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (stdout, _) = ok_output(&args);
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("imu total "))
+        .unwrap_or_else(|| panic!("no 'imu total' row in:\n{stdout}"));
+    line.split_whitespace().nth(3).unwrap().parse().unwrap()
+}
+
+/// Runs `calibrate INPUT --rest none --mag WINDOW EXTRA…`; returns stderr and the file's
+/// `[sensor.imu]` table.
+fn calibrate(input: &Path, window: &str, extra: &[&str]) -> (String, toml::Table) {
+    let cal = input.with_extension("cal.toml");
+    let mut args = vec![
+        "calibrate",
+        input.to_str().unwrap(),
+        "--rest",
+        "none",
+        "--mag",
+        window,
+        "--out",
+        cal.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (_, err) = ok_output(&args);
+    let file: toml::Table = std::fs::read_to_string(&cal).unwrap().parse().unwrap();
+    let imu = file["sensor"]["imu"].as_table().unwrap().clone();
+    (err, imu)
+}
+
+fn floats(v: &toml::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|x| match x.as_array() {
+            Some(row) => row.iter().map(|y| y.as_float().unwrap()).collect(),
+            None => vec![x.as_float().unwrap()],
+        })
+        .collect()
+}
+
+#[test]
+fn real_recording_distorted_magnetometer_is_calibrated_from_its_own_motion() {
+    let dir = tmp("mag-real");
+    let src = fixture("real_broad_06_fast_rotation.csv.gz");
+    let bad = dir.join("distorted.csv");
+    distort(&src, &bad);
+    let original = total_deg(&src, &dir, &[]);
+    let distorted = total_deg(&bad, &dir, &[]);
+    assert!(
+        distorted > 20.0,
+        "the distortion must matter: {distorted:.2}°"
+    );
+
+    let (err, imu) = calibrate(&bad, "0:30", &[]);
+    assert!(err.contains("magnetometer hard and soft iron"), "{err}");
+    let b = floats(&imu["mag_hard_iron"]);
+    for i in 0..3 {
+        // The excerpt's own offsets are below 0.4 µT (BROAD's magnetometers are calibrated).
+        assert!((b[i] - B[i]).abs() < 1.5, "hard iron {b:?}, put on {B:?}");
+    }
+    // W·D is close to a scaled identity: W undoes the distortion.
+    let w = floats(&imu["mag_soft_iron"]);
+    let wd = |r: usize, c: usize| (0..3).map(|k| w[3 * r + k] * D[k][c]).sum::<f64>();
+    let s = wd(0, 0);
+    for r in 0..3 {
+        for c in 0..3 {
+            let want = if r == c { s } else { 0.0 };
+            assert!(
+                (wd(r, c) - want).abs() < 0.03,
+                "W·D[{r}][{c}] = {}",
+                wd(r, c)
+            );
+        }
+    }
+    assert!(
+        imu["mag_residual_rel"].as_float().unwrap() < 0.03,
+        "{imu:?}"
+    );
+
+    let cal = bad.with_extension("cal.toml");
+    let calibrated = total_deg(&bad, &dir, &["--calibration", cal.to_str().unwrap()]);
+    eprintln!(
+        "BROAD 06 excerpt, 9D total RMSE: original {original:.2}°, distorted {distorted:.2}°, \
+         distorted + calibration {calibrated:.2}°"
+    );
+    assert!(
+        calibrated < original + 0.5,
+        "{calibrated:.2}° vs {original:.2}°"
+    );
+}
+
+#[test]
+fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
+    let dir = tmp("mag-sim");
+    let clean = dir.join("imu9.csv");
+    simulate("imu9-random", 33.0, &clean);
+    let bad = dir.join("imu9-distorted.csv");
+    distort(&clean, &bad);
+    let original = total_deg(&clean, &dir, &[]);
+    let distorted = total_deg(&bad, &dir, &[]);
+    assert!(distorted > 20.0, "{distorted:.2}°");
+    let (err, imu) = calibrate(&bad, "3:31", &[]);
+    assert!(err.contains("magnetometer hard iron from"), "{err}");
+    let b = floats(&imu["mag_hard_iron"]);
+    for i in 0..3 {
+        // Plus the simulated module's own hard iron (2 µT standard deviation per axis).
+        assert!((b[i] - B[i]).abs() < 7.0, "hard iron {b:?}, put on {B:?}");
+    }
+    let cal = bad.with_extension("cal.toml");
+    let calibrated = total_deg(&bad, &dir, &["--calibration", cal.to_str().unwrap()]);
+    eprintln!(
+        "imu9-random, 9D total RMSE: original {original:.2}°, distorted {distorted:.2}°, \
+         distorted + calibration {calibrated:.2}°"
+    );
+    assert!(
+        calibrated < original + 1.0,
+        "{calibrated:.2}° vs {original:.2}°"
+    );
+
+    // The gimbal's readings cover too little for the soft-iron matrix.
+    let out = dir.join("soft.toml");
+    let bad_s = bad.to_str().unwrap();
+    let out_s = out.to_str().unwrap();
+    let e = fails(&[
+        "calibrate",
+        bad_s,
+        "--rest",
+        "none",
+        "--mag",
+        "3:31",
+        "--mag-model",
+        "soft",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        e.contains("'imu'") && e.contains("motion not rich enough"),
+        "{e}"
+    );
+    // Only the rest, where the readings do not move.
+    let e = fails(&[
+        "calibrate",
+        bad_s,
+        "--rest",
+        "none",
+        "--mag",
+        "0:2.5",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        e.contains("--mag 0.000:2.500") && e.contains("turn the sensor"),
+        "{e}"
+    );
+    // A recording without magnetometers.
+    let six = dir.join("six.csv");
+    real_common::strip_mag(&clean, &six);
+    let e = fails(&[
+        "calibrate",
+        six.to_str().unwrap(),
+        "--rest",
+        "none",
+        "--mag",
+        "3:31",
+        "--out",
+        out_s,
+    ]);
+    assert!(e.contains("no sensor has magnetometer readings"), "{e}");
+    let e = fails(&["calibrate", bad_s, "--mag", "9:3", "--out", out_s]);
+    assert!(e.contains("--mag '9:3'"), "{e}");
+    let e = fails(&["calibrate", bad_s, "--rest", "none", "--out", out_s]);
+    assert!(e.contains("nothing to calibrate"), "{e}");
+    assert!(!out.exists(), "no file from a refused calibration");
+}
