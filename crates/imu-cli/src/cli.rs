@@ -106,9 +106,23 @@ pub struct ReplayArgs {
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Magnetometers the calibration file does not calibrate: `auto` fits their hard iron (and
+    /// soft iron, when the motion allows) over the whole recording first, as `calibrate --mag`
+    /// does, and uses the fit when it is accepted; `off` uses the readings as they are.
+    #[arg(long, value_enum, default_value_t = MagSelfCalibration::Auto)]
+    pub mag_calibration: MagSelfCalibration,
     /// Processing options.
     #[command(flatten)]
     pub processing: ProcessingArgs,
+}
+
+/// `replay --mag-calibration`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MagSelfCalibration {
+    /// Calibrate from the recording's own motion where the fit is accepted.
+    Auto,
+    /// No calibration beyond the calibration file's.
+    Off,
 }
 
 /// `imu-cli info`.

@@ -4,14 +4,16 @@
 //! A known distortion `m' = D·m + b` (`b` = 20 / −15 / 10 in the recording's unit, `D`
 //! symmetric with 10 % scale errors and 5 % coupling) is put on the magnetometer columns of a real
 //! recording (the BROAD trial 06 excerpt in `fixtures/`, CC BY 4.0, Laidig et al. 2021) and of a
-//! simulated one. Uncorrected, the 9D heading is far off; `calibrate --mag` on the same
-//! recording (no ground truth used) must find `b` and bring the error back to what the
-//! undistorted recording gives.
+//! simulated one. Uncorrected (`replay --mag-calibration off`), the 9D heading is far off;
+//! `calibrate --mag` on the same recording (no ground truth used) must find `b` and bring the
+//! error back to what the undistorted recording gives, and so must `replay`'s own first pass
+//! (`--mag-calibration auto`, the default) without a calibration file.
 //!
-//! Measured when written (dev profile): BROAD 06 excerpt 9D total RMSE undistorted 3.44°,
-//! distorted 56.1°, distorted + calibration 2.62° (hard and soft iron; the excerpt's own small
-//! offsets are calibrated too); imu9-random (seed 1) 5.34° / 81.5° / 3.17° (hard iron only: the
-//! gimbal's motion spreads the readings less).
+//! Measured when written (dev profile), 9D total RMSE, undistorted / distorted / distorted +
+//! calibration file / distorted + replay's own calibration: BROAD 06 excerpt 3.44 / 56.1 / 2.62 /
+//! 2.62° (hard and soft iron; the excerpt's own small offsets are calibrated too); imu9-random
+//! (seed 1) 5.34 / 81.5 / 3.17 / 3.19° (hard iron only: the gimbal's motion spreads the readings
+//! less).
 
 mod real_common;
 
@@ -21,6 +23,8 @@ use real_common::{fails, fixture, map_csv, ok_output, simulate, tmp};
 
 const D: [[f64; 3]; 3] = [[1.10, 0.05, 0.0], [0.05, 0.92, -0.03], [0.0, -0.03, 1.04]];
 const B: [f64; 3] = [20.0, -15.0, 10.0];
+/// Replay without its own magnetometer calibration.
+const OFF: &[&str] = &["--mag-calibration", "off"];
 
 /// `src` with `D·m + B` on every sensor's magnetometer columns.
 fn distort(src: &Path, dst: &Path) {
@@ -112,8 +116,8 @@ fn real_recording_distorted_magnetometer_is_calibrated_from_its_own_motion() {
     let src = fixture("real_broad_06_fast_rotation.csv.gz");
     let bad = dir.join("distorted.csv");
     distort(&src, &bad);
-    let original = total_deg(&src, &dir, &[]);
-    let distorted = total_deg(&bad, &dir, &[]);
+    let original = total_deg(&src, &dir, OFF);
+    let distorted = total_deg(&bad, &dir, OFF);
     assert!(
         distorted > 20.0,
         "the distortion must matter: {distorted:.2}°"
@@ -147,13 +151,19 @@ fn real_recording_distorted_magnetometer_is_calibrated_from_its_own_motion() {
 
     let cal = bad.with_extension("cal.toml");
     let calibrated = total_deg(&bad, &dir, &["--calibration", cal.to_str().unwrap()]);
+    let own = total_deg(&bad, &dir, &[]);
     eprintln!(
         "BROAD 06 excerpt, 9D total RMSE: original {original:.2}°, distorted {distorted:.2}°, \
-         distorted + calibration {calibrated:.2}°"
+         distorted + calibration {calibrated:.2}°, distorted + replay's own {own:.2}°"
     );
     assert!(
         calibrated < original + 0.5,
         "{calibrated:.2}° vs {original:.2}°"
+    );
+    // The same readings (the whole excerpt), the same fit.
+    assert!(
+        (own - calibrated).abs() < 0.05,
+        "{own:.2}° vs {calibrated:.2}°"
     );
 }
 
@@ -164,8 +174,8 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     simulate("imu9-random", 33.0, &clean);
     let bad = dir.join("imu9-distorted.csv");
     distort(&clean, &bad);
-    let original = total_deg(&clean, &dir, &[]);
-    let distorted = total_deg(&bad, &dir, &[]);
+    let original = total_deg(&clean, &dir, OFF);
+    let distorted = total_deg(&bad, &dir, OFF);
     assert!(distorted > 20.0, "{distorted:.2}°");
     let (err, imu) = calibrate(&bad, "3:31", &[]);
     assert!(err.contains("magnetometer hard iron from"), "{err}");
@@ -176,14 +186,16 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     }
     let cal = bad.with_extension("cal.toml");
     let calibrated = total_deg(&bad, &dir, &["--calibration", cal.to_str().unwrap()]);
+    let own = total_deg(&bad, &dir, &[]);
     eprintln!(
         "imu9-random, 9D total RMSE: original {original:.2}°, distorted {distorted:.2}°, \
-         distorted + calibration {calibrated:.2}°"
+         distorted + calibration {calibrated:.2}°, distorted + replay's own {own:.2}°"
     );
     assert!(
         calibrated < original + 1.0,
         "{calibrated:.2}° vs {original:.2}°"
     );
+    assert!(own < original + 1.0, "{own:.2}° vs {original:.2}°");
 
     // The gimbal's readings cover too little for the soft-iron matrix.
     let out = dir.join("soft.toml");

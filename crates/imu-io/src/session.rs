@@ -90,6 +90,45 @@ pub struct SessionConfig {
     /// ([`AxisEstimation::CollectOnly`] + [`Session::estimate_hinge_axes`]): set on the tracker
     /// before the first sample. Only used for hinges the chain gives no axis.
     pub hinge_axes: BTreeMap<String, HingeAxisEstimate>,
+    /// Keep every sensor's clean magnetometer readings ([`Session::mag_readings`]) for a
+    /// magnetometer calibration over the whole recording (at most [`MAG_READINGS_MAX`] per
+    /// sensor, evenly thinned).
+    pub collect_mag: bool,
+}
+
+/// Most magnetometer readings [`SessionConfig::collect_mag`] keeps per sensor (1.2 MB): beyond
+/// it every other one is dropped and only every second one after is kept, and so on.
+pub const MAG_READINGS_MAX: usize = 100_000;
+
+/// Readings kept by [`SessionConfig::collect_mag`], thinned to stay within
+/// [`MAG_READINGS_MAX`].
+#[derive(Debug, Clone, Default)]
+struct MagReadings {
+    values: Vec<[f32; 3]>,
+    /// Keep one reading in `stride`.
+    stride: u32,
+    /// Readings seen since the last one kept.
+    skipped: u32,
+}
+
+impl MagReadings {
+    fn push(&mut self, m: [f32; 3]) {
+        self.stride = self.stride.max(1);
+        self.skipped += 1;
+        if self.skipped < self.stride {
+            return;
+        }
+        self.skipped = 0;
+        if self.values.len() >= MAG_READINGS_MAX {
+            let mut k = 0;
+            self.values.retain(|_| {
+                k += 1;
+                k % 2 == 1
+            });
+            self.stride *= 2;
+        }
+        self.values.push(m);
+    }
 }
 
 impl Default for SessionConfig {
@@ -107,6 +146,7 @@ impl Default for SessionConfig {
             axis_estimation: AxisEstimation::default(),
             hinge_axes: BTreeMap::new(),
             lone_bias_from_filter: false,
+            collect_mag: false,
         }
     }
 }
@@ -500,6 +540,8 @@ pub struct Session {
     last_stats_t_ns: u64,
     axis_collectors: Vec<AxisCollector>,
     axis_estimates: Vec<(String, HingeAxisEstimate)>,
+    /// Per sensor, with [`SessionConfig::collect_mag`].
+    mag_readings: Vec<MagReadings>,
     notes: Vec<String>,
 }
 
@@ -576,6 +618,7 @@ impl Session {
             last_stats_t_ns: 0,
             axis_collectors: Vec::new(),
             axis_estimates: Vec::new(),
+            mag_readings: Vec::new(),
             notes: Vec::new(),
             cfg,
         };
@@ -1012,6 +1055,18 @@ impl Session {
         Ok(())
     }
 
+    /// With [`SessionConfig::collect_mag`]: each sensor's clean magnetometer readings so far
+    /// (before any magnetometer correction only if the calibration has none), by sensor name;
+    /// sensors without any are left out.
+    pub fn mag_readings(&self) -> Vec<(String, &[[f32; 3]])> {
+        self.mag_readings
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| !r.values.is_empty())
+            .map(|(i, r)| (self.sensors[i].name.clone(), r.values.as_slice()))
+            .collect()
+    }
+
     /// After a [`AxisEstimation::CollectOnly`] (or online) pass: estimates every axis-less
     /// hinge that has no axis yet from the pairs collected, by joint name. Verdicts other than
     /// [`HingeVerdict::Reliable`] are returned too (the caller decides and warns).
@@ -1313,6 +1368,18 @@ impl Session {
         if !self.axis_collectors.is_empty() {
             let clean = self.sensors[sensor].last_clean;
             self.collect_axes(sensor, &clean)?;
+        }
+        if self.cfg.collect_mag {
+            let clean = &self.sensors[sensor].last_clean;
+            if clean.mag.iter().all(|v| v.is_finite())
+                && !clean.flags.contains(imu_core::SampleFlags::STALE)
+            {
+                if self.mag_readings.len() <= sensor {
+                    self.mag_readings
+                        .resize_with(sensor + 1, MagReadings::default);
+                }
+                self.mag_readings[sensor].push(clean.mag);
+            }
         }
         let collect_only = self.cfg.axis_estimation == AxisEstimation::CollectOnly;
         if let (Some(ti), Some(tr), false) = (tracker_index, self.tracker.as_mut(), collect_only) {

@@ -6,8 +6,8 @@
 //! no move segment calibrated get the axis the session estimated from the whole recording's
 //! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). From a
 //! magnetometer segment (`--mag`), each magnetometer's hard-iron offset and soft-iron matrix
-//! (`imu_core::calib::magnetic`; fitted twice, the second time without the readings the first
-//! fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
+//! (`imu_core::calib::magnetic::fit_trimmed`: fitted twice, the second time without the
+//! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
 //! file `record`, `replay` and the GUI accept.
 
 use std::time::Duration;
@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use imu_core::calib::CalibError;
 use imu_core::calib::alignment::{AlignmentAccumulator, DEFAULT_MIN_RATIO};
 use imu_core::calib::hinge::HingeVerdict;
-use imu_core::calib::magnetic::{MagCalibrator, MagCriteria, MagModel};
+use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
 use imu_core::chain::Kind;
 use imu_core::pipeline::Calibration;
 use imu_core::rest::{CalibrationCriteria, StaticCalibrator};
@@ -293,25 +293,9 @@ fn mag_calibration(
         if readings.is_empty() {
             continue;
         }
-        let fit_of = |keep: &dyn Fn(&[f32; 3]) -> bool, criteria: &MagCriteria| {
-            let mut c = MagCalibrator::new();
-            readings.iter().filter(|m| keep(m)).for_each(|m| {
-                c.push(*m);
-            });
-            c.fit(model, criteria)
-        };
-        // The first fit only finds the readings to drop: its residual is not judged.
-        let lenient = MagCriteria {
-            max_residual_rel: f32::INFINITY,
-            ..criteria
-        };
-        let fit = fit_of(&|_| true, &lenient).and_then(|first| {
-            let limit = (3.0 * first.residual_rel).max(0.01);
-            let second = fit_of(&|m| first.relative_error(*m).abs() <= limit, &criteria)?;
-            Ok((first, second))
-        });
+        let fit = fit_trimmed(readings, model, &criteria);
         match fit {
-            Ok((first, f)) => {
+            Ok(f) => {
                 let Some(entry) = file.sensor.get_mut(name) else {
                     continue;
                 };
@@ -327,13 +311,13 @@ fn mag_calibration(
                     "sensor '{name}': magnetometer {what} from {} of {} readings (spread {:.2}): \
                      offset [{:.4}, {:.4}, {:.4}], field {:.4}, magnitude spread {:.2} % → {:.2} %",
                     f.samples,
-                    first.samples,
+                    readings.len(),
                     f.spread,
                     f.hard_iron[0],
                     f.hard_iron[1],
                     f.hard_iron[2],
                     f.field_norm,
-                    100.0 * first.residual_rel_before,
+                    100.0 * f.residual_rel_before,
                     100.0 * f.residual_rel
                 );
                 done += 1;

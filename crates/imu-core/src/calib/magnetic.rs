@@ -125,6 +125,43 @@ impl MagFit {
     }
 }
 
+/// [`MagCalibrator::fit`] twice over `readings`: the first fit (whose residual is not judged)
+/// finds the readings beyond three times its relative residual (at least 1 %), e.g. those taken
+/// near a magnet, and the second fits the rest with `criteria`. Returns the second fit (its
+/// `samples` are the readings kept), or [`CalibError::Inconsistent`] when it would keep fewer
+/// than four readings in five.
+pub fn fit_trimmed(
+    readings: &[[f32; 3]],
+    model: MagModel,
+    criteria: &MagCriteria,
+) -> Result<MagFit, CalibError> {
+    let fit_of = |keep: &dyn Fn(&[f32; 3]) -> bool, criteria: &MagCriteria| {
+        let mut c = MagCalibrator::new();
+        for m in readings.iter().filter(|m| keep(m)) {
+            c.push(*m);
+        }
+        c.fit(model, criteria)
+    };
+    let lenient = MagCriteria {
+        max_residual_rel: f32::INFINITY,
+        ..*criteria
+    };
+    let first = fit_of(&|_| true, &lenient)?;
+    let limit = (3.0 * first.residual_rel).max(0.01);
+    let second = fit_of(
+        &|m| libm::fabsf(first.relative_error(*m)) <= limit,
+        criteria,
+    )?;
+    // Dropping more than a fifth: no single field explains the readings.
+    if u64::from(second.samples) * 5 < u64::from(first.samples) * 4 {
+        return Err(CalibError::Inconsistent {
+            kept: second.samples as usize,
+            of: first.samples as usize,
+        });
+    }
+    Ok(second)
+}
+
 /// `W·(m − b)` (what the pipeline applies with a calibration's magnetometer fields).
 #[inline]
 pub fn apply(hard_iron: &[f32; 3], soft_iron: &[[f32; 3]; 3], m: [f32; 3]) -> [f32; 3] {
@@ -593,6 +630,33 @@ mod tests {
             c.fit(MagModel::Auto, &MagCriteria::default()),
             Err(CalibError::OutOfRange { .. })
         ));
+    }
+
+    #[test]
+    fn trimmed_fit_drops_readings_near_a_magnet() {
+        let b = Vector3::new(3.0f32, -2.0, 1.0);
+        // Every 20th reading 40 % too strong: the plain fit's magnitude spread is beyond 8 %.
+        let r: Vec<[f32; 3]> = readings(distortion(), b, 3.0, 0.2, 4000)
+            .iter()
+            .enumerate()
+            .map(|(k, m)| {
+                if k % 20 == 0 {
+                    core::array::from_fn(|i| (m[i] - b[i]) * 1.4 + b[i])
+                } else {
+                    *m
+                }
+            })
+            .collect();
+        let criteria = MagCriteria::default();
+        assert!(matches!(
+            calibrator(&r).fit(MagModel::Auto, &criteria),
+            Err(CalibError::OutOfRange { .. })
+        ));
+        let fit = fit_trimmed(&r, MagModel::Auto, &criteria).unwrap();
+        assert_eq!(fit.samples, 3800, "{fit:?}");
+        for i in 0..3 {
+            assert!((fit.hard_iron[i] - b[i]).abs() < 0.3, "{fit:?}");
+        }
     }
 
     #[test]

@@ -51,6 +51,13 @@ pub enum CalibError {
     Degenerate,
     /// A numerical decomposition failed to converge.
     NoConvergence,
+    /// The readings do not agree with one model: only `kept` of `of` fit it.
+    Inconsistent {
+        /// Readings that agree.
+        kept: usize,
+        /// Readings in all.
+        of: usize,
+    },
     /// A fitted quantity lies outside what the model accepts as plausible.
     OutOfRange {
         /// What was fitted.
@@ -80,6 +87,10 @@ impl fmt::Display for CalibError {
             ),
             Self::Degenerate => f.write_str("calibration: degenerate input (zero rotation)"),
             Self::NoConvergence => f.write_str("calibration: numerical solver did not converge"),
+            Self::Inconsistent { kept, of } => write!(
+                f,
+                "calibration: only {kept} of {of} readings agree with one model (a disturbed field?)"
+            ),
             Self::OutOfRange {
                 quantity,
                 value,
