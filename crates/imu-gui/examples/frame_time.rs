@@ -71,6 +71,7 @@ fn main() -> anyhow::Result<()> {
             source: source.clone(),
             chain: None,
             calibration: None,
+            mag_heading: false,
         });
         app.set_speed(Speed::Max);
         let fill = run_frames(&ctx, &mut app, f64::INFINITY, |a| {

@@ -39,6 +39,7 @@ fn main() -> anyhow::Result<()> {
         source: SourceSpec::Replay { path: path.into() },
         chain: None,
         calibration: None,
+        mag_heading: false,
     });
     app.set_speed(Speed::Max);
     let start = Instant::now();

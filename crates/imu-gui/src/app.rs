@@ -69,6 +69,8 @@ pub struct ConnectForm {
     pub chain_path: String,
     /// Calibration file (empty = none).
     pub calibration_path: String,
+    /// [`ConnectRequest::mag_heading`].
+    pub mag_heading: bool,
 }
 
 impl Default for ConnectForm {
@@ -86,6 +88,7 @@ impl Default for ConnectForm {
             replay_path: String::new(),
             chain_path: String::new(),
             calibration_path: String::new(),
+            mag_heading: false,
         }
     }
 }
@@ -114,6 +117,7 @@ impl ConnectForm {
             source,
             chain: opt(&self.chain_path),
             calibration: opt(&self.calibration_path),
+            mag_heading: self.mag_heading,
         }
     }
 
@@ -149,6 +153,7 @@ impl ConnectForm {
             .as_ref()
             .map(|p| p.display().to_string())
             .unwrap_or_default();
+        self.mag_heading = req.mag_heading;
     }
 }
 
@@ -594,6 +599,12 @@ impl GuiApp {
                     .desired_width(100.0),
             )
             .labelled_by(label.id);
+            ui.checkbox(&mut self.form.mag_heading, "mag heading")
+                .on_hover_text(
+                    "Spherical joints: the rotation about the vertical from the two sensors' \
+                     magnetometers too. Only for calibrated magnetometers in an undisturbed \
+                     field (applies at the next connect).",
+                );
             ui.separator();
             if self.connected.is_some() {
                 if ui.button("Disconnect").clicked() {

@@ -59,6 +59,10 @@ pub struct ConnectRequest {
     pub chain: Option<PathBuf>,
     /// Optional calibration file (as written by `imu-cli calibrate`).
     pub calibration: Option<PathBuf>,
+    /// Spherical joints take the rotation about the vertical from the two sensors'
+    /// magnetometers too (`imu_core::tracker::TrackerConfig::fusion_mag_heading`, as
+    /// `imu-cli replay --mag-heading`): for calibrated magnetometers in an undisturbed field.
+    pub mag_heading: bool,
 }
 
 /// Playback speed of a paced source.

@@ -38,6 +38,10 @@ pub struct Args {
     /// Calibration file written by `imu-cli calibrate`.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
+    /// Spherical joints: the rotation about the vertical from the two sensors' magnetometers
+    /// too (as `imu-cli replay --mag-heading`; calibrated magnetometers, undisturbed field).
+    #[arg(long)]
+    pub mag_heading: bool,
     /// Start recording MCAP to this file as soon as the source is open.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -97,6 +101,7 @@ impl Args {
             source,
             chain: self.chain.clone(),
             calibration: self.calibration.clone(),
+            mag_heading: self.mag_heading,
         })
     }
 }

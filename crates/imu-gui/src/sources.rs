@@ -175,6 +175,7 @@ fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, Fe
         lone_bias_from_filter: true,
         ..SessionConfig::default()
     };
+    cfg.tracker.fusion_mag_heading = req.mag_heading;
     let user_chain = match &req.chain {
         Some(path) => Some(load_chain(path).map_err(|e| fatal("Cannot load the chain file", e))?),
         None => None,
@@ -971,6 +972,41 @@ impl Feed for ImuIoFeed {
                     p.set_calibration(&before);
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The form's "mag heading" box reaches the tracker's configuration, and is off unless set.
+    #[test]
+    fn mag_heading_request_reaches_the_tracker() {
+        for on in [false, true] {
+            let req = ConnectRequest {
+                source: SourceSpec::Sim {
+                    scenario: "human-arm".into(),
+                    seed: 1,
+                },
+                chain: None,
+                calibration: None,
+                mag_heading: on,
+            };
+            let Opened {
+                mut source,
+                mut session,
+                ..
+            } = open_parts(&req, &CalibrationFile::default()).unwrap();
+            while session.tracker().is_none() {
+                let ev = source
+                    .next_event(Duration::ZERO)
+                    .unwrap()
+                    .expect("the simulator runs past discovery");
+                session.feed(ev).unwrap();
+            }
+            let cfg = session.tracker().unwrap().config();
+            assert_eq!(cfg.fusion_mag_heading, on);
         }
     }
 }
