@@ -188,14 +188,16 @@ fn broad_06_fast_rotation_accuracy() {
     // median behind a 0.35 rad/s spike gate by default) the CLI gives 6.520 / 5.801 / 2.979 /
     // 2.979 / 3.610 here (8.62° instead of 4.60° on the whole trial; HEAD 2166f79 built with and
     // without the gate, nothing else changed): a regression on fast rotation, reported; the
-    // bounds stay at the better measurement.
+    // bounds stayed at the better measurement (3.953 / 3.325 / 2.139 / 2.139 / 3.413) until
+    // later changes beat it. Re-measured when replay started calibrating the magnetometer from
+    // the recording's own motion (`--mag-calibration auto`; 9D total 3.44° before it).
     check(&Measured {
         file: "real_broad_06_fast_rotation.csv.gz",
-        total_9d: 3.953,
-        heading_9d: 3.325,
-        incl_9d: 2.139,
-        incl_6d: 2.139,
-        aligned_total_6d: 3.413,
+        total_9d: 2.819,
+        heading_9d: 2.600,
+        incl_9d: 1.092,
+        incl_6d: 1.092,
+        aligned_total_6d: 2.820,
     });
 }
 
@@ -203,7 +205,9 @@ fn broad_06_fast_rotation_accuracy() {
 fn broad_24_tapping_accuracy() {
     // Re-measured when the spike gate started keeping the rotation of a jump that proves to be
     // motion (it was 1.468 / 1.239 / 0.787 / 0.787 / 0.816 when the test was written; 0.846 /
-    // 0.587 / 0.609 / 0.609 / 0.629 just before that change).
+    // 0.587 / 0.609 / 0.609 / 0.629 just before that change). Replay's own magnetometer
+    // calibration (hard iron from these 24 s) gives 0.846 / 0.615 / 0.581 in 9D: the bounds
+    // stay at the better measurement.
     check(&Measured {
         file: "real_broad_24_tapping.csv.gz",
         total_9d: 0.784,
@@ -216,12 +220,15 @@ fn broad_24_tapping_accuracy() {
 
 #[test]
 fn broad_28_magnet_accuracy() {
+    // Re-measured 2026-12-17 (it was 2.737 / 2.529 / 1.047 / 1.047 / 1.703 when the test was
+    // written). Replay's own magnetometer calibration refuses this excerpt (the magnet spreads
+    // the corrected magnitude by 23 %), so it replays uncalibrated.
     check(&Measured {
         file: "real_broad_28_magnet.csv.gz",
-        total_9d: 2.737,
-        heading_9d: 2.529,
-        incl_9d: 1.047,
-        incl_6d: 1.047,
-        aligned_total_6d: 1.703,
+        total_9d: 1.003,
+        heading_9d: 0.741,
+        incl_9d: 0.675,
+        incl_6d: 0.675,
+        aligned_total_6d: 0.798,
     });
 }
