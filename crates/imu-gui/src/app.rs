@@ -190,11 +190,22 @@ impl Default for Playback {
     }
 }
 
+/// Which calibration the form starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibrationChoice {
+    /// Gyro bias of every module at rest.
+    Bias,
+    /// One module's axis from a single-axis move.
+    Axis,
+    /// Every magnetometer's hard and soft iron from turning the modules every way.
+    Magnetometer,
+}
+
 /// Calibration form.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibrationForm {
-    /// `true` = axis from a move; `false` = bias at rest.
-    pub axis: bool,
+    /// Which calibration.
+    pub choice: CalibrationChoice,
     /// Rest duration for the bias, seconds.
     pub rest_s: f64,
     /// Module for the axis calibration.
@@ -212,7 +223,7 @@ pub struct CalibrationForm {
 impl Default for CalibrationForm {
     fn default() -> Self {
         Self {
-            axis: false,
+            choice: CalibrationChoice::Bias,
             rest_s: 5.0,
             module: 0,
             angle_deg: 90.0,
@@ -802,6 +813,20 @@ impl GuiApp {
                             self.backend.send(Command::CalibrationFinish);
                         }
                     }
+                    CalibrationKind::Magnetometer => {
+                        ui.label(
+                            RichText::new(
+                                "Turn every module through as many orientations as you can \
+                                 (slow figure eights, upside down too), away from iron and \
+                                 magnets, then press Finish.",
+                            )
+                            .strong(),
+                        );
+                        ui.label(format!("collected {collected_s:.1} s"));
+                        if ui.button("Finish").clicked() {
+                            self.backend.send(Command::CalibrationFinish);
+                        }
+                    }
                 }
                 if ui.button("Cancel calibration").clicked() {
                     self.backend.send(Command::CalibrationCancel);
@@ -825,10 +850,18 @@ impl GuiApp {
             CalibrationState::Idle => {}
         }
         ui.horizontal(|ui| {
-            ui.selectable_value(&mut self.calibration.axis, false, "Bias at rest");
-            ui.selectable_value(&mut self.calibration.axis, true, "Axis from a move");
+            let c = &mut self.calibration.choice;
+            ui.selectable_value(c, CalibrationChoice::Bias, "Bias at rest");
+            ui.selectable_value(c, CalibrationChoice::Axis, "Axis from a move");
+            ui.selectable_value(c, CalibrationChoice::Magnetometer, "Magnetometer");
         });
-        if self.calibration.axis {
+        if self.calibration.choice == CalibrationChoice::Magnetometer {
+            ui.label(
+                "Press Start, turn every module every way for half a minute or more, then press \
+                 Finish. Hard iron needs the field seen over a wide cap of directions, soft iron \
+                 about a hemisphere; a fit the readings do not support is refused.",
+            );
+        } else if self.calibration.choice == CalibrationChoice::Axis {
             ui.label(
                 "1. Hold the module still. 2. Press Start. 3. Turn it about a single axis by the \
                  angle below (e.g. against a square). 4. Press Finish.",
@@ -863,15 +896,15 @@ impl GuiApp {
             .add_enabled(connected.is_some(), egui::Button::new("Start calibration"))
             .clicked()
         {
-            let kind = if self.calibration.axis {
-                CalibrationKind::AxisFromMove {
+            let kind = match self.calibration.choice {
+                CalibrationChoice::Axis => CalibrationKind::AxisFromMove {
                     module: self.calibration.module,
                     true_angle_deg: self.calibration.angle_deg,
-                }
-            } else {
-                CalibrationKind::BiasAtRest {
+                },
+                CalibrationChoice::Bias => CalibrationKind::BiasAtRest {
                     duration_s: self.calibration.rest_s,
-                }
+                },
+                CalibrationChoice::Magnetometer => CalibrationKind::Magnetometer,
             };
             let save_to = PathBuf::from(self.calibration.save_path.trim());
             self.backend.send(Command::CalibrationStart(kind, save_to));

@@ -89,6 +89,10 @@ pub enum CalibrationKind {
         /// The true rotation angle of the move, in degrees (e.g. 90).
         true_angle_deg: f64,
     },
+    /// Hard and soft iron of every module with a magnetometer, from readings taken while the
+    /// modules are turned through as many orientations as possible
+    /// (`imu_core::calib::magnetic`, as `imu-cli calibrate --mag`).
+    Magnetometer,
 }
 
 /// A request from the UI to the worker.

@@ -14,9 +14,10 @@ use std::sync::mpsc::{self, Receiver, TryRecvError};
 use std::time::{Duration, Instant};
 
 use imu_core::SampleFlags;
+use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
 use imu_core::calib::single_axis::PeakIntegrator;
 use imu_core::chain::Kind;
-use imu_core::pipeline::TimeUnwrapper;
+use imu_core::pipeline::{Calibration, TimeUnwrapper};
 use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
@@ -288,6 +289,11 @@ enum CalibRun {
         peaks: PeakIntegrator,
         last_t_us: Option<u64>,
     },
+    Mag {
+        start_s: f64,
+        /// Per sensor index: raw magnetometer readings (before any correction).
+        readings: Vec<Vec<[f32; 3]>>,
+    },
 }
 
 /// An imu-io source and session driven by the GUI worker.
@@ -523,6 +529,21 @@ impl ImuIoFeed {
     }
 
     fn calibration_tick(&mut self, tick: &Tick) {
+        if let Some(CalibRun::Mag { readings, .. }) = &mut self.calib {
+            for st in tick.sensors.iter().filter(|s| s.updated) {
+                let m = st.raw.mag;
+                if !m.iter().all(|v| v.is_finite()) {
+                    continue;
+                }
+                if readings.len() <= st.sensor {
+                    readings.resize_with(st.sensor + 1, Vec::new);
+                }
+                if readings[st.sensor].len() < MAX_AXIS_RATES {
+                    readings[st.sensor].push(m);
+                }
+            }
+            return;
+        }
         let Some(CalibRun::Axis {
             module,
             rates,
@@ -810,15 +831,21 @@ impl Feed for ImuIoFeed {
                     last_t_us: None,
                 }
             }
+            CalibrationKind::Magnetometer => CalibRun::Mag {
+                start_s: self.now_s,
+                readings: Vec::new(),
+            },
         });
         Ok(())
     }
 
     fn calibration_collected_s(&self) -> f64 {
         match &self.calib {
-            Some(CalibRun::Bias { start_s } | CalibRun::Axis { start_s, .. }) => {
-                (self.now_s - start_s).max(0.0)
-            }
+            Some(
+                CalibRun::Bias { start_s }
+                | CalibRun::Axis { start_s, .. }
+                | CalibRun::Mag { start_s, .. },
+            ) => (self.now_s - start_s).max(0.0),
             None => 0.0,
         }
     }
@@ -936,6 +963,66 @@ impl Feed for ImuIoFeed {
                     });
                 sc.move_axis = Some(axis);
                 file.sensor.insert(name, sc);
+            }
+            CalibRun::Mag { readings, .. } => {
+                let mut accepted = 0;
+                for (i, r) in readings.iter().enumerate().filter(|(_, r)| !r.is_empty()) {
+                    let name = self.sensor_name(i);
+                    let fit = match fit_trimmed(r, MagModel::Auto, &MagCriteria::default()) {
+                        Ok(f) => f,
+                        Err(e) => {
+                            lines.push(format!("{name}: magnetometer refused — {e}"));
+                            continue;
+                        }
+                    };
+                    let Some(p) = self.session.pipeline_mut(i) else {
+                        continue;
+                    };
+                    // The rest of the module's calibration (bias as tracked now) stays.
+                    p.set_calibration(&Calibration {
+                        mag_hard_iron: fit.hard_iron,
+                        mag_soft_iron: fit.soft_iron,
+                        ..p.calibration()
+                    });
+                    let mut sc = SensorCalibration::from_pipeline(&p.calibration());
+                    sc.mag_field_norm = Some(fit.field_norm);
+                    sc.mag_residual_rel = Some(fit.residual_rel);
+                    let what = match fit.model {
+                        MagModel::HardAndSoftIron => "hard and soft iron",
+                        _ => "hard iron",
+                    };
+                    let b = fit.hard_iron;
+                    lines.push(format!(
+                        "{name}: magnetometer {what} from {} of {} readings: offset [{:+.3}, {:+.3}, {:+.3}], magnitude spread {:.1} % → {:.1} %",
+                        fit.samples,
+                        r.len(),
+                        b[0],
+                        b[1],
+                        b[2],
+                        100.0 * fit.residual_rel_before,
+                        100.0 * fit.residual_rel
+                    ));
+                    self.bias_lines.insert(
+                        format!("{name} magnetometer"),
+                        format!(
+                            "{name}: magnetometer {what} (offset [{:+.3}, {:+.3}, {:+.3}]), since {:.1} s",
+                            b[0], b[1], b[2], self.now_s
+                        ),
+                    );
+                    self.live_cal.sensor.insert(name.clone(), sc);
+                    file.sensor.insert(name, sc);
+                    accepted += 1;
+                }
+                if accepted == 0 {
+                    return Err(FeedError::recoverable(if lines.is_empty() {
+                        "No module delivered magnetometer readings.".to_string()
+                    } else {
+                        format!(
+                            "No magnetometer could be calibrated: {}. Turn the modules through more orientations, away from iron.",
+                            lines.join("; ")
+                        )
+                    }));
+                }
             }
         }
         let path = self.calib_save_to.clone();

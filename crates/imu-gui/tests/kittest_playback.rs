@@ -10,6 +10,7 @@ use common::{
     oldest_t_s, record_for, start_axis_calibration, step_until, stop_recording, temp_dir,
 };
 use egui_kittest::kittest::Queryable;
+use imu_gui::backend::CalibrationState;
 
 #[test]
 fn recording_replays_at_full_speed_seeks_and_pauses() {
@@ -128,6 +129,77 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
         .expect("move_axis saved");
     let norm = axis.iter().map(|v| v * v).sum::<f32>().sqrt();
     assert!((norm - 1.0).abs() < 1e-3, "axis {axis:?} is not unit");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The simulated 9-axis gimbal (`imu9-random`, seed 5: readings spread 0.34, seed 1 only 0.24,
+/// below the 0.25 a hard-iron fit needs) turns its module every way: the guided
+/// magnetometer calibration fits the simulated hard iron (2 µT per axis), applies it to the
+/// running session and saves it; a stream without motion is refused with the reason.
+#[test]
+fn magnetometer_calibration_is_guided_applied_and_saved() {
+    let dir = temp_dir("mag-calib");
+    let out = dir.join("mag.toml");
+    let mut h = harness();
+    h.state_mut().form.seed = 5;
+    connect_sim(&mut h, "imu9-random", 1);
+    h.state_mut().calibration.save_path = out.display().to_string();
+    h.step();
+    h.get_by_label("Magnetometer").click();
+    h.step();
+    h.get_by_label("Start calibration").click();
+    step_until(&mut h, 30.0, "collection to start", true, |a| {
+        matches!(a.calibration.state, CalibrationState::Collecting { .. })
+    });
+    h.step();
+    assert!(h.query_by_label_contains("figure eights").is_some());
+    h.state_mut().set_speed(imu_gui::Speed::Max);
+    step_until(&mut h, 120.0, "the motion to be over", true, |a| a.ended);
+    h.step();
+    h.get_by_label("Finish").click();
+    let summary = calibration_result(&mut h);
+    println!("{}", summary.join("\n"));
+    assert!(
+        summary.iter().any(|l| l.contains("magnetometer hard")),
+        "{summary:?}"
+    );
+    let (file, _) =
+        imu_io::calibration::CalibrationFile::load(&out).expect("calibration file readable");
+    let b = file
+        .sensor
+        .values()
+        .find_map(|s| s.mag_hard_iron)
+        .expect("mag_hard_iron saved");
+    assert!(b.iter().all(|v| v.abs() < 8.0), "offset {b:?} µT");
+    h.step();
+    assert!(
+        h.query_by_label_contains("iron (offset").is_some(),
+        "the active-calibration list names it"
+    );
+    disconnect(&mut h);
+
+    // At rest the readings do not move: refused, with the reason.
+    connect_sim(&mut h, "rest", 1);
+    h.get_by_label("Magnetometer").click();
+    h.step();
+    h.get_by_label("Start calibration").click();
+    step_until(&mut h, 30.0, "collection to start", true, |a| {
+        matches!(a.calibration.state, CalibrationState::Collecting { .. })
+    });
+    h.state_mut().set_speed(imu_gui::Speed::Max);
+    step_until(&mut h, 120.0, "the rest to be over", true, |a| a.ended);
+    h.step();
+    h.get_by_label("Finish").click();
+    step_until(&mut h, 60.0, "the refusal", true, |a| {
+        matches!(a.calibration.state, CalibrationState::Failed { .. })
+    });
+    let CalibrationState::Failed { reason } = h.state().calibration.state.clone() else {
+        unreachable!()
+    };
+    assert!(
+        reason.contains("magnetometer") || reason.contains("Magnetometer"),
+        "{reason}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use imu_gui::GuiApp;
-use imu_gui::app::SourceKind;
+use imu_gui::app::{CalibrationChoice, SourceKind};
 use imu_gui::backend::{CalibrationState, Level, RecordingState};
 
 /// A harness around a fresh app, large enough for every panel.
@@ -145,7 +145,7 @@ pub fn start_axis_calibration(
     angle_deg: f64,
     save_to: &Path,
 ) {
-    h.state_mut().calibration.axis = true;
+    h.state_mut().calibration.choice = CalibrationChoice::Axis;
     h.state_mut().calibration.module = module;
     h.state_mut().calibration.angle_deg = angle_deg;
     h.state_mut().calibration.save_path = save_to.display().to_string();
