@@ -13,7 +13,6 @@
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use imu_core::calib::CalibError;
 use imu_core::calib::alignment::{AlignmentAccumulator, DEFAULT_MIN_RATIO};
 use imu_core::calib::hinge::HingeVerdict;
 use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
@@ -27,7 +26,7 @@ use nalgebra::Vector3;
 
 use crate::cli::{CalibrateArgs, MagFitArg};
 use crate::commands::replay::hinge_axes_over_file;
-use crate::common::session_config;
+use crate::common::{mag_refusal_hint, session_config};
 
 /// Parses `START:END` (seconds).
 pub fn parse_window(s: &str, what: &str) -> Result<(f64, f64)> {
@@ -323,12 +322,7 @@ fn mag_calibration(
                 done += 1;
             }
             Err(e) => {
-                let hint = match e {
-                    CalibError::NotExcited { .. } => {
-                        " (spread of the readings: turn the sensor through more orientations)"
-                    }
-                    _ => "",
-                };
+                let hint = mag_refusal_hint(&e);
                 eprintln!("sensor '{name}': no magnetometer calibration: {e}{hint}");
                 refused.push(format!("'{name}': {e}{hint}"));
             }

@@ -16,7 +16,7 @@ use imu_io::session::{AxisEstimation, ErrorTable, HingeAxisEstimate, Session, Se
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
-use crate::common::{describe_chain, session_config, stderr_is_terminal};
+use crate::common::{describe_chain, mag_refusal_hint, session_config, stderr_is_terminal};
 
 /// Where estimates go.
 enum Out {
@@ -202,7 +202,8 @@ fn calibrate_mags_first(
             Err(e) => {
                 if !quiet {
                     eprintln!(
-                        "magnetometer of '{name}': used uncalibrated, the recording does not calibrate it ({e})"
+                        "magnetometer of '{name}': used uncalibrated, the recording does not calibrate it ({e}){}",
+                        mag_refusal_hint(&e)
                     );
                 }
             }

@@ -26,14 +26,16 @@
 //! - [`MagModel::Auto`]: the ellipsoid when the motion supports it, else the sphere.
 //!
 //! The fit refuses ([`CalibError`]) rather than return what the data cannot support: too few
-//! samples, a sensor that hardly turned (the readings' largest extent, `√(λ_max / mean‖m‖²)`,
-//! below [`MagCriteria::min_extent`]; `λ` are the eigenvalues of the readings' covariance), a
-//! motion that leaves a direction unexcited (`spread = √(3·λ_min) / R`, with `R` the radius of
-//! the sphere fit: 1 for readings spread evenly over the whole sphere, 0.5 over a hemisphere, 0
-//! for a turn about one axis), a quadric that is not an ellipsoid, one whose axes differ by more
-//! than [`MagCriteria::max_axis_ratio`] (no plausible soft iron), or a corrected magnitude that
-//! still varies by more than [`MagCriteria::max_residual_rel`] (an inhomogeneous or disturbed
-//! field).
+//! samples, a motion that leaves a direction unexcited (`spread = √(3·λ_min) / R`, with
+//! `λ_min` the smallest eigenvalue of the readings' covariance and `R` the radius of the sphere
+//! fit: 1 for readings spread evenly over the whole sphere, 0.5 over a hemisphere, 0 for a turn
+//! about one axis), an offset the readings do not determine (its standard deviation from the
+//! sphere fit's residuals beyond [`MagCriteria::max_offset_sd_rel`] of the field: a sensor that
+//! hardly turned gives a small cloud through which many spheres fit), a quadric that is not an
+//! ellipsoid, one whose axes differ by more than [`MagCriteria::max_axis_ratio`] (no plausible
+//! soft iron), or a corrected magnitude that still varies by more than
+//! [`MagCriteria::max_residual_rel`] (an inhomogeneous or disturbed field). None of these
+//! depends on the size of the offset: hard iron many times the earth field is calibrated as well.
 //! [`MagFit`] reports the relative RMS spread of the field magnitude before and after the
 //! correction, computed from the same sums.
 
@@ -59,9 +61,13 @@ pub enum MagModel {
 pub struct MagCriteria {
     /// Fewest samples.
     pub min_samples: u32,
-    /// Smallest largest extent of the readings (square root of their covariance's largest
-    /// eigenvalue over their mean squared magnitude).
-    pub min_extent: f32,
+    /// Largest standard deviation of the fitted offset (its least-determined component, from
+    /// the sphere fit's residuals), relative to the field magnitude.
+    pub max_offset_sd_rel: f32,
+    /// At most this many readings count as independent in that standard deviation
+    /// (consecutive readings share the field's disturbances, so their errors do not average
+    /// out as white noise would).
+    pub independent_samples: u32,
     /// Smallest spread of the readings for the sphere fit.
     pub min_spread_hard: f32,
     /// Smallest spread of the readings for the ellipsoid fit.
@@ -74,13 +80,15 @@ pub struct MagCriteria {
 }
 
 impl Default for MagCriteria {
-    /// 100 samples; extent 0.2; spread 0.25 (sphere: e.g. a sensor tilted up to 40° at every heading, with
+    /// 100 samples; offset standard deviation 1 % of the field (2 000 independent readings);
+    /// spread 0.25 (sphere: e.g. a sensor tilted up to 40° at every heading, with
     /// the field's dip of 66°) and 0.45 (ellipsoid: about a hemisphere); semi-axes within a factor of
     /// 1.5; corrected magnitude within 8 % RMS.
     fn default() -> Self {
         Self {
             min_samples: 100,
-            min_extent: 0.2,
+            max_offset_sd_rel: 0.01,
+            independent_samples: 2000,
             min_spread_hard: 0.25,
             min_spread_soft: 0.45,
             max_axis_ratio: 1.5,
@@ -107,6 +115,8 @@ pub struct MagFit {
     pub residual_rel: f32,
     /// Spread of the readings (see the module docs).
     pub spread: f32,
+    /// Standard deviation of the offset's least-determined component, relative to the field.
+    pub offset_sd_rel: f32,
     /// Samples in the fit.
     pub samples: u32,
 }
@@ -144,6 +154,7 @@ pub fn fit_trimmed(
     };
     let lenient = MagCriteria {
         max_residual_rel: f32::INFINITY,
+        max_offset_sd_rel: f32::INFINITY,
         ..*criteria
     };
     let first = fit_of(&|_| true, &lenient)?;
@@ -270,26 +281,26 @@ impl MagCalibrator {
         let mean = Vector3::new(s[(6, 9)], s[(7, 9)], s[(8, 9)]) / (2.0 * n);
         let second = Matrix3::from_fn(|r, c| s[(6 + r, 6 + c)] / (4.0 * n));
         let cov = second - mean * mean.transpose();
-        let eig = cov.symmetric_eigenvalues();
-        let (lmin, lmax) = (eig.min().max(0.0), eig.max().max(0.0));
+        let lmin = cov.symmetric_eigenvalues().min().max(0.0);
         let mean_sq = (s[(0, 9)] + s[(1, 9)] + s[(2, 9)]) / n;
-        // A sensor that hardly turned gives a small cloud of readings, on which any sphere
-        // fits: its largest extent, against the readings' RMS magnitude (which no fit
-        // influences), must reach `min_extent`.
-        let extent = libm::sqrt(lmax / mean_sq) as f32;
-        if extent < criteria.min_extent {
-            return Err(CalibError::NotExcited {
-                ratio: extent,
-                min_ratio: criteria.min_extent,
-            });
-        }
+        let (centre_sphere, r_sphere, centre_sd_rel) =
+            fit_sphere(&s, n, f64::from(criteria.independent_samples))?;
         // Coverage of the fitted sphere in the least-excited direction.
-        let (centre_sphere, r_sphere) = fit_sphere(&s)?;
         let spread_f = libm::sqrt(3.0 * lmin / (r_sphere * r_sphere)) as f32;
         if spread_f < criteria.min_spread_hard {
             return Err(CalibError::NotExcited {
                 ratio: spread_f,
                 min_ratio: criteria.min_spread_hard,
+            });
+        }
+        // A sensor that hardly turned gives a small cloud of readings, through which many
+        // spheres fit about as well: the offset is then uncertain.
+        let offset_sd_rel = centre_sd_rel as f32;
+        if offset_sd_rel > criteria.max_offset_sd_rel {
+            return Err(CalibError::OutOfRange {
+                quantity: "uncertainty of the offset (relative to the field)",
+                value: offset_sd_rel,
+                limit: criteria.max_offset_sd_rel,
             });
         }
         // Before: q0 = |u|²/mean|u|² − 1.
@@ -359,6 +370,7 @@ impl MagCalibrator {
             residual_rel_before: before as f32,
             residual_rel: after as f32,
             spread: spread_f,
+            offset_sd_rel,
             samples: self.n,
         })
     }
@@ -371,8 +383,9 @@ fn residual_rel(s: &M10, v: &V10, n: f64) -> f64 {
     0.5 * libm::sqrt(q2 / n)
 }
 
-/// Sphere `|u|² + 2nᵀu + k = 0` by least squares: `(centre, radius)`.
-fn fit_sphere(s: &M10) -> Result<(Vector3<f64>, f64), CalibError> {
+/// Sphere `|u|² + 2nᵀu + k = 0` by least squares over `n` samples: `(centre, radius, standard
+/// deviation of the centre's least-determined component over the radius)`.
+fn fit_sphere(s: &M10, n: f64, independent: f64) -> Result<(Vector3<f64>, f64, f64), CalibError> {
     // Design vector [|u|², 2x, 2y, 2z, 1] = T·d: its scatter is T·S·Tᵀ.
     let t = |r: usize, c: usize| -> f64 {
         match r {
@@ -391,7 +404,14 @@ fn fit_sphere(s: &M10) -> Result<(Vector3<f64>, f64), CalibError> {
     if !(r2 > 0.0 && r2.is_finite()) {
         return Err(CalibError::Degenerate);
     }
-    Ok((centre, libm::sqrt(r2)))
+    let r = libm::sqrt(r2);
+    // Standard deviation of the centre: residual variance × (AᵀA)⁻¹, with at most
+    // `independent` samples counted.
+    let ssr = (ss[(0, 0)] + 2.0 * g.dot(&w) + (w.transpose() * gm * w)[(0, 0)]).max(0.0);
+    let sigma2 = ssr / (n - 4.0).max(1.0) * (n / independent.min(n).max(1.0));
+    let inv = chol.inverse();
+    let var_max = (0..3).map(|i| inv[(i, i)]).fold(0.0f64, f64::max) * sigma2;
+    Ok((centre, r, libm::sqrt(var_max) / r))
 }
 
 /// Ellipsoid by least squares with `tr M = 1`: `(centre, W, F)`.
