@@ -128,6 +128,7 @@ def mcu_tables(log_path):
         "firmware_6links": "link (all stages, 6 links)",
         "peer_ahrs_madgwick6d": "update", "peer_uf_ahrs_vqf6d": "update",
         "ref_libm_sinf_cosf": "call pair", "ref_libm_sqrtf": "call",
+        "mag_calib_push": "reading",
     }
     ours6d = counts.get("orientation6d", {}).get("release")
     lines = [

@@ -75,7 +75,8 @@ size_lines() { # profile dir
   local d="$target_dir/thumbv7em-none-eabihf/$2"
   python3 "$repo/scripts/mcu_size.py" "$1" "$d/size_base" pipeline="$d/size_pipeline" \
     orientation6d="$d/size_orientation6d" chain_2links="$d/size_chain_2" \
-    chain_6links="$d/size_chain_6" chain_32links="$d/size_chain_32" firmware_6links="$d/size_firmware"
+    chain_6links="$d/size_chain_6" chain_32links="$d/size_chain_32" firmware_6links="$d/size_firmware" \
+    mag_calibration="$d/size_mag_calibration"
 }
 
 echo

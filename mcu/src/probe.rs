@@ -6,6 +6,7 @@
 
 use core::hint::black_box;
 
+use imu_core::calib::magnetic::{MagCalibrator, MagCriteria, MagModel};
 use imu_core::orientation::{OriFilter, OriParams};
 use imu_core::pipeline::{ModulePipeline, PipelineConfig};
 use imu_core::tracker::{Tracker, TrackerConfig};
@@ -48,6 +49,24 @@ pub fn pipeline() -> ! {
         ok &= black_box(p.process_sample(&input(k))).is_ok();
     }
     exit(ok)
+}
+
+/// Magnetometer calibration: the streaming sums and one fit.
+pub fn mag_calibration() -> ! {
+    let Some(c) = cortex_m::singleton!(: MagCalibrator = MagCalibrator::new()) else {
+        exit(false)
+    };
+    for k in 0..ITERATIONS {
+        let a = k as f32 * 0.1;
+        c.push(black_box([
+            libm::cosf(a) * 20.0,
+            libm::sinf(a) * 20.0,
+            -40.0,
+        ]));
+    }
+    let fit = c.fit(MagModel::Auto, &black_box(MagCriteria::default()));
+    black_box(&fit);
+    exit(true)
 }
 
 /// The 6D orientation filter.

@@ -1,6 +1,8 @@
 //! The workloads run on the MCU and on the host: each is fed the same vector file and reports
 //! the same outputs, so the two runs can be compared number by number.
 
+use imu_core::calib::CalibError;
+use imu_core::calib::magnetic::{MagCalibrator, MagCriteria, MagModel};
 use imu_core::chain::{ChainBuilder, ChainError, ChainSpec, JointDef, JointKind, SegmentDef};
 use imu_core::kalman::AccKfParams;
 use imu_core::orientation::{OriFilter, OriOutput, OriParams};
@@ -519,6 +521,52 @@ impl Workload for Firmware {
     }
 }
 
+/// Magnetometer calibration on the device: each step adds the last sensor's reading (the
+/// chain's tip, which turns about every axis) to a [`MagCalibrator`] (its `f64` sums are
+/// soft-float on the M4F); a report fits hard and soft iron (`MagModel::Auto`, default criteria):
+/// `[model (1 hard, 2 hard + soft), offset x, y, z, field, spread, residual]`, or `[-1, code]`
+/// when the fit is refused.
+#[derive(Debug)]
+pub struct MagCalib(MagCalibrator);
+
+impl Workload for MagCalib {
+    const NAME: &'static str = "mag_calib_push";
+    fn new(_: &Vectors<'_>) -> Self {
+        Self(MagCalibrator::new())
+    }
+    fn step(&mut self, samples: &[VecSample]) {
+        if let Some(s) = samples.last() {
+            self.0.push(s.mag);
+        }
+    }
+    fn report(&self, out: &mut [f32]) -> usize {
+        match self.0.fit(MagModel::Auto, &MagCriteria::default()) {
+            Ok(f) => {
+                out[0] = if f.model == MagModel::HardIron {
+                    1.0
+                } else {
+                    2.0
+                };
+                out[1..4].copy_from_slice(&f.hard_iron);
+                out[4] = f.field_norm;
+                out[5] = f.spread;
+                out[6] = f.residual_rel;
+                7
+            }
+            Err(e) => {
+                out[0] = -1.0;
+                out[1] = match e {
+                    CalibError::TooFewSamples { got, .. } => got as f32,
+                    CalibError::NotExcited { ratio, .. } => 1000.0 + ratio,
+                    CalibError::OutOfRange { value, .. } => 2000.0 + value,
+                    _ => 3000.0,
+                };
+                2
+            }
+        }
+    }
+}
+
 /// Reference: one `libm::sinf` + one `libm::cosf` (what a rotation-vector → quaternion step
 /// calls). On the M4F libm's `sinf`/`cosf` evaluate their kernels in f64, i.e. in soft-float.
 #[derive(Debug)]
@@ -593,6 +641,7 @@ macro_rules! for_each_workload {
         $m!($crate::workloads::Firmware $(, $args)*);
         $m!($crate::workloads::PeerMadgwick $(, $args)*);
         $m!($crate::workloads::PeerUfVqf $(, $args)*);
+        $m!($crate::workloads::MagCalib $(, $args)*);
         $m!($crate::workloads::LibmSinCos $(, $args)*);
         $m!($crate::workloads::LibmSqrt $(, $args)*);
     };

@@ -1047,6 +1047,20 @@ impl ModulePipeline {
         Ok(())
     }
 
+    /// The calibration's magnetometer correction `W·(m − b)`, on a complete reading only. Out
+    /// of line: most modules have no magnetometer correction, and inlined it cost every
+    /// sample of the pipeline 25 instructions on the Cortex-M4F.
+    #[inline(never)]
+    fn correct_mag(&self, m: &mut Vec3) {
+        if m.iter().all(|v| v.is_finite()) {
+            *m = crate::calib::magnetic::apply(
+                &self.calibration.mag_hard_iron,
+                &self.calibration.mag_soft_iron,
+                *m,
+            );
+        }
+    }
+
     /// Process one SI sample (CSV input: the sensor model is skipped; median, bias removal,
     /// rest detection, bias tracking and the KFs still apply). Input flags are kept.
     pub fn process_sample(&mut self, s: &ImuSample) -> Result<ImuSample, PipelineError> {
@@ -1195,12 +1209,8 @@ impl ModulePipeline {
                 flags.insert(SampleFlags::INVALID_VALUE);
             }
         }
-        if self.mag_corrected && mag_out.iter().all(|v| v.is_finite()) {
-            mag_out = crate::calib::magnetic::apply(
-                &self.calibration.mag_hard_iron,
-                &self.calibration.mag_soft_iron,
-                mag_out,
-            );
+        if self.mag_corrected {
+            self.correct_mag(&mut mag_out);
         }
 
         // Rest detection on the median output before bias removal, so that an unknown

@@ -189,15 +189,91 @@ pub fn apply(hard_iron: &[f32; 3], soft_iron: &[[f32; 3]; 3], m: [f32; 3]) -> [f
 type M10 = SMatrix<f64, 10, 10>;
 type V10 = SVector<f64, 10>;
 
-/// Streaming sums for [`MagCalibrator::fit`]: 800 bytes, `f64`.
+/// Monomials `xᵃ·yᵇ·zᶜ` of degree 0 to 4 (35 of them, by degree): every entry of the design
+/// vector's scatter matrix is a multiple of one of their sums.
+const MONOMIALS: usize = 35;
+
+/// Exponents of monomial `k`, in [`MONOMIALS`] order.
+const fn exponents() -> [[u8; 3]; MONOMIALS] {
+    let mut e = [[0u8; 3]; MONOMIALS];
+    let mut k = 0;
+    let mut deg = 0u8;
+    while deg <= 4 {
+        let mut a = deg as i32;
+        while a >= 0 {
+            let mut b = deg as i32 - a;
+            while b >= 0 {
+                e[k] = [a as u8, b as u8, (deg as i32 - a - b) as u8];
+                k += 1;
+                b -= 1;
+            }
+            a -= 1;
+        }
+        deg += 1;
+    }
+    e
+}
+
+const EXPONENTS: [[u8; 3]; MONOMIALS] = exponents();
+
+const fn index_of(e: [u8; 3]) -> usize {
+    let mut k = 0;
+    while k < MONOMIALS {
+        if EXPONENTS[k][0] == e[0] && EXPONENTS[k][1] == e[1] && EXPONENTS[k][2] == e[2] {
+            return k;
+        }
+        k += 1;
+    }
+    usize::MAX
+}
+
+/// For monomial `k ≥ 1`: the monomial of one degree less and the variable (0 x, 1 y, 2 z) that
+/// multiply to it, so one reading's monomials cost 34 multiplications.
+const fn parents() -> [(u8, u8); MONOMIALS] {
+    let mut p = [(0u8, 0u8); MONOMIALS];
+    let mut k = 1;
+    while k < MONOMIALS {
+        let e = EXPONENTS[k];
+        let var = if e[0] > 0 {
+            0
+        } else if e[1] > 0 {
+            1
+        } else {
+            2
+        };
+        let mut lower = e;
+        lower[var] -= 1;
+        p[k] = (index_of(lower) as u8, var as u8);
+        k += 1;
+    }
+    p
+}
+
+const PARENTS: [(u8, u8); MONOMIALS] = parents();
+
+/// The design vector `[x², y², z², 2yz, 2xz, 2xy, 2x, 2y, 2z, 1]`: exponents and factors.
+const DESIGN: [([u8; 3], f64); 10] = [
+    ([2, 0, 0], 1.0),
+    ([0, 2, 0], 1.0),
+    ([0, 0, 2], 1.0),
+    ([0, 1, 1], 2.0),
+    ([1, 0, 1], 2.0),
+    ([1, 1, 0], 2.0),
+    ([1, 0, 0], 2.0),
+    ([0, 1, 0], 2.0),
+    ([0, 0, 1], 2.0),
+    ([0, 0, 0], 1.0),
+];
+
+/// Streaming sums for [`MagCalibrator::fit`]: the sums of the 35 monomials of degree ≤ 4 of
+/// the scaled readings (296 bytes, `f64`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MagCalibrator {
-    /// Upper triangle of `Σ d·dᵀ` (design vectors of the scaled readings).
-    s: M10,
+    sums: [f64; MONOMIALS],
     n: u32,
-    /// Readings are divided by this (the first reading's magnitude) before they are summed, so
-    /// the sums stay near 1 whatever the unit.
-    scale: f64,
+    /// Readings are multiplied by this (one over the first reading's magnitude) before they are
+    /// summed, so the sums stay near 1 whatever the unit.
+    inv_scale: f64,
 }
 
 impl Default for MagCalibrator {
@@ -208,11 +284,11 @@ impl Default for MagCalibrator {
 
 impl MagCalibrator {
     /// Empty sums.
-    pub fn new() -> Self {
+    pub const fn new() -> Self {
         Self {
-            s: M10::zeros(),
+            sums: [0.0; MONOMIALS],
             n: 0,
-            scale: 0.0,
+            inv_scale: 0.0,
         }
     }
 
@@ -233,38 +309,28 @@ impl MagCalibrator {
             if norm <= 0.0 {
                 return false;
             }
-            self.scale = norm;
+            self.inv_scale = 1.0 / norm;
         }
-        let [x, y, z] = m.map(|v| v / self.scale);
-        let d = [
-            x * x,
-            y * y,
-            z * z,
-            2.0 * y * z,
-            2.0 * x * z,
-            2.0 * x * y,
-            2.0 * x,
-            2.0 * y,
-            2.0 * z,
-            1.0,
-        ];
-        for r in 0..10 {
-            for c in r..10 {
-                self.s[(r, c)] += d[r] * d[c];
-            }
+        let v = m.map(|c| c * self.inv_scale);
+        let mut mono = [1.0f64; MONOMIALS];
+        self.sums[0] += 1.0;
+        for k in 1..MONOMIALS {
+            let (parent, var) = PARENTS[k];
+            mono[k] = mono[parent as usize] * v[var as usize];
+            self.sums[k] += mono[k];
         }
         self.n += 1;
         true
     }
 
+    /// `Σ d·dᵀ` from the monomial sums.
     fn scatter(&self) -> M10 {
-        let mut s = self.s;
-        for r in 0..10 {
-            for c in 0..r {
-                s[(r, c)] = s[(c, r)];
-            }
-        }
-        s
+        M10::from_fn(|r, c| {
+            let (er, fr) = DESIGN[r];
+            let (ec, fc) = DESIGN[c];
+            let e = [er[0] + ec[0], er[1] + ec[1], er[2] + ec[2]];
+            fr * fc * self.sums[index_of(e)]
+        })
     }
 
     /// Fits `model` to the readings summed so far.
@@ -361,12 +427,12 @@ impl MagCalibrator {
                 limit: criteria.max_residual_rel,
             });
         }
-        let bs = b * self.scale;
+        let bs = b / self.inv_scale;
         Ok(MagFit {
             model: fitted,
             hard_iron: [bs.x as f32, bs.y as f32, bs.z as f32],
             soft_iron: core::array::from_fn(|r| core::array::from_fn(|c| w[(r, c)] as f32)),
-            field_norm: (f * self.scale) as f32,
+            field_norm: (f / self.inv_scale) as f32,
             residual_rel_before: before as f32,
             residual_rel: after as f32,
             spread: spread_f,
@@ -677,6 +743,32 @@ mod tests {
         for i in 0..3 {
             assert!((fit.hard_iron[i] - b[i]).abs() < 0.3, "{fit:?}");
         }
+    }
+
+    #[test]
+    fn monomial_sums_give_the_design_vectors_scatter() {
+        let r = readings(distortion(), Vector3::new(5.0, -3.0, 8.0), 3.0, 0.5, 200);
+        let c = calibrator(&r);
+        let mut direct = M10::zeros();
+        for m in &r {
+            let [x, y, z] = m.map(|v| f64::from(v) * c.inv_scale);
+            let d = V10::from_column_slice(&[
+                x * x,
+                y * y,
+                z * z,
+                2.0 * y * z,
+                2.0 * x * z,
+                2.0 * x * y,
+                2.0 * x,
+                2.0 * y,
+                2.0 * z,
+                1.0,
+            ]);
+            direct += d * d.transpose();
+        }
+        let s = c.scatter();
+        assert!((s - direct).norm() < 1e-9 * direct.norm(), "{}", s - direct);
+        assert_eq!(EXPONENTS[MONOMIALS - 1], [0, 0, 4]);
     }
 
     #[test]
