@@ -19,7 +19,7 @@ mod real_common;
 
 use std::path::Path;
 
-use real_common::{fails, fixture, map_csv, ok_output, simulate, tmp};
+use real_common::{fails, fixture, map_csv, ok_output, replay_to, simulate, tmp};
 
 const D: [[f64; 3]; 3] = [[1.10, 0.05, 0.0], [0.05, 0.92, -0.03], [0.0, -0.03, 1.04]];
 const B: [f64; 3] = [20.0, -15.0, 10.0];
@@ -62,15 +62,7 @@ fn distort(src: &Path, dst: &Path) {
 
 /// The 9D total RMSE of `imu-cli replay INPUT --out DIR/… EXTRA…` from its error table.
 fn total_deg(input: &Path, dir: &Path, extra: &[&str]) -> f64 {
-    let out = dir.join("estimates.csv");
-    let mut args = vec![
-        "replay",
-        input.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let (stdout, _) = ok_output(&args);
+    let stdout = replay_to(input, &dir.join("estimates.csv"), extra);
     let line = stdout
         .lines()
         .find(|l| l.starts_with("imu total "))
@@ -78,11 +70,9 @@ fn total_deg(input: &Path, dir: &Path, extra: &[&str]) -> f64 {
     line.split_whitespace().nth(3).unwrap().parse().unwrap()
 }
 
-/// Runs `calibrate INPUT --rest none --mag WINDOW EXTRA…`; returns stderr and the file's
-/// `[sensor.imu]` table.
-fn calibrate(input: &Path, window: &str, extra: &[&str]) -> (String, toml::Table) {
-    let cal = input.with_extension("cal.toml");
-    let mut args = vec![
+/// `calibrate INPUT --rest none --mag WINDOW --out OUT EXTRA…`.
+fn mag_args(input: &Path, window: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = [
         "calibrate",
         input.to_str().unwrap(),
         "--rest",
@@ -90,10 +80,19 @@ fn calibrate(input: &Path, window: &str, extra: &[&str]) -> (String, toml::Table
         "--mag",
         window,
         "--out",
-        cal.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let (_, err) = ok_output(&args);
+        out.to_str().unwrap(),
+    ]
+    .map(str::to_string)
+    .into();
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args
+}
+
+/// Runs `calibrate INPUT --rest none --mag WINDOW EXTRA…`; returns stderr and the file's
+/// `[sensor.imu]` table.
+fn calibrate(input: &Path, window: &str, extra: &[&str]) -> (String, toml::Table) {
+    let cal = input.with_extension("cal.toml");
+    let (_, err) = ok_output(&mag_args(input, window, &cal, extra));
     let file: toml::Table = std::fs::read_to_string(&cal).unwrap().parse().unwrap();
     let imu = file["sensor"]["imu"].as_table().unwrap().clone();
     (err, imu)
@@ -201,33 +200,15 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     let out = dir.join("soft.toml");
     let bad_s = bad.to_str().unwrap();
     let out_s = out.to_str().unwrap();
-    let e = fails(&[
-        "calibrate",
-        bad_s,
-        "--rest",
-        "none",
-        "--mag",
-        "3:31",
-        "--mag-model",
-        "soft",
-        "--out",
-        out_s,
-    ]);
+    let refused =
+        |input: &Path, window: &str, extra: &[&str]| fails(&mag_args(input, window, &out, extra));
+    let e = refused(&bad, "3:31", &["--mag-model", "soft"]);
     assert!(
         e.contains("'imu'") && e.contains("motion not rich enough"),
         "{e}"
     );
     // Only the rest, where the readings do not move.
-    let e = fails(&[
-        "calibrate",
-        bad_s,
-        "--rest",
-        "none",
-        "--mag",
-        "0:2.5",
-        "--out",
-        out_s,
-    ]);
+    let e = refused(&bad, "0:2.5", &[]);
     assert!(
         e.contains("--mag 0.000:2.500") && e.contains("turn the sensor"),
         "{e}"
@@ -235,16 +216,7 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     // A recording without magnetometers.
     let six = dir.join("six.csv");
     real_common::strip_mag(&clean, &six);
-    let e = fails(&[
-        "calibrate",
-        six.to_str().unwrap(),
-        "--rest",
-        "none",
-        "--mag",
-        "3:31",
-        "--out",
-        out_s,
-    ]);
+    let e = refused(&six, "3:31", &[]);
     assert!(e.contains("no sensor has magnetometer readings"), "{e}");
     let e = fails(&["calibrate", bad_s, "--mag", "9:3", "--out", out_s]);
     assert!(e.contains("--mag '9:3'"), "{e}");

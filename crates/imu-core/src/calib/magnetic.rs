@@ -14,10 +14,11 @@
 //! observable up to a rotation) and `F` the geometric mean of the ellipsoid's semi-axes, so that
 //! the corrected field keeps the magnetometer's unit (µT, or a device's normalised unit).
 //!
-//! [`MagCalibrator`] accumulates the 10×10 scatter matrix of the quadric's design vector
-//! `[x², y², z², 2yz, 2xz, 2xy, 2x, 2y, 2z, 1]` (streaming, `f64`, no heap), so a firmware can
-//! calibrate on the device. [`MagCalibrator::fit`] then solves, by linear least squares on the
-//! algebraic distance:
+//! [`MagCalibrator`] accumulates what the 10×10 scatter matrix of the quadric's design vector
+//! `[x², y², z², 2yz, 2xz, 2xy, 2x, 2y, 2z, 1]` needs: the sums of the 35 monomials of degree
+//! ≤ 4 of the readings (streaming, `f64`, no heap, 296 bytes; on a Cortex-M4F 7 766
+//! instructions per reading, `BENCHMARKS.md`), so a firmware can calibrate on the device.
+//! [`MagCalibrator::fit`] then solves, by linear least squares on the algebraic distance:
 //! - [`MagModel::HardIron`]: a sphere (`W = I`, 4 parameters). Needs the orientations to span
 //!   a cap of the sphere of directions ([`MagCriteria::min_spread_hard`]).
 //! - [`MagModel::HardAndSoftIron`]: a general ellipsoid (9 parameters, constraint
@@ -81,9 +82,10 @@ pub struct MagCriteria {
 
 impl Default for MagCriteria {
     /// 100 samples; offset standard deviation 1 % of the field (2 000 independent readings);
-    /// spread 0.25 (sphere: e.g. a sensor tilted up to 40° at every heading, with
-    /// the field's dip of 66°) and 0.45 (ellipsoid: about a hemisphere); semi-axes within a factor of
-    /// 1.5; corrected magnitude within 8 % RMS.
+    /// spread 0.25 (sphere: e.g. a sensor tilted up to 40° at every heading, with the field's
+    /// dip of 66°) and 0.45 (ellipsoid: about a hemisphere); semi-axes within a factor of 1.5;
+    /// corrected magnitude within 8 % RMS. Measured on the BROAD trials: the accepted ones
+    /// have offset standard deviations of 0.1–0.8 %, the one whose sensor hardly turns 3.2 %.
     fn default() -> Self {
         Self {
             min_samples: 100,
