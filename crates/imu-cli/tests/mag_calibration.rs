@@ -122,6 +122,13 @@ fn real_recording_distorted_magnetometer_is_calibrated_from_its_own_motion() {
         "the distortion must matter: {distorted:.2}°"
     );
 
+    // `info` says what the readings are like and what a calibration from them gives.
+    let info = ok_output(&["info", bad.to_str().unwrap()]).0;
+    assert!(
+        info.contains("magnetometer imu: 6858 readings")
+            && info.contains("calibrates from this motion: hard and soft iron"),
+        "{info}"
+    );
     let (err, imu) = calibrate(&bad, "0:30", &[]);
     assert!(err.contains("magnetometer hard and soft iron"), "{err}");
     let b = floats(&imu["mag_hard_iron"]);
@@ -218,6 +225,8 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     real_common::strip_mag(&clean, &six);
     let e = refused(&six, "3:31", &[]);
     assert!(e.contains("no sensor has magnetometer readings"), "{e}");
+    let info = ok_output(&["info", six.to_str().unwrap()]).0;
+    assert!(!info.contains("magnetometer"), "{info}");
     let e = fails(&["calibrate", bad_s, "--mag", "9:3", "--out", out_s]);
     assert!(e.contains("--mag '9:3'"), "{e}");
     let e = fails(&["calibrate", bad_s, "--rest", "none", "--out", out_s]);

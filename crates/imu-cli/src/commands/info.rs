@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 
 use anyhow::Result;
+use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
 use imu_io::mcap_io::{McapItem, McapReader};
 use imu_io::session::{Session, SessionConfig};
 use imu_io::sources::{FileKind, detect_kind, list_serial_ports, open_file};
@@ -124,12 +125,14 @@ pub fn run(a: &InfoArgs) -> Result<()> {
     ) {
         Ok(c) => SessionConfig {
             mcap_samples: false,
+            collect_mag: true,
             ..c
         },
         Err(e) => {
             eprintln!("note: ignoring the recorded chain/calibration: {e:#}");
             SessionConfig {
                 mcap_samples: false,
+                collect_mag: true,
                 ..SessionConfig::default()
             }
         }
@@ -196,6 +199,45 @@ pub fn run(a: &InfoArgs) -> Result<()> {
             st.max_gap_us as f64 * 1e-3,
             st.drops,
             st.rejected
+        )?;
+    }
+    magnetometers(&mut out, &session)?;
+    Ok(())
+}
+
+/// Per sensor with magnetometer readings: their magnitude and spread, and what a calibration
+/// from this recording's motion gives (what `replay` does by default, and `calibrate --mag`).
+fn magnetometers(out: &mut dyn Write, session: &Session) -> Result<()> {
+    for (name, readings) in session.mag_readings() {
+        let norms: Vec<f64> = readings
+            .iter()
+            .map(|m| m.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt())
+            .collect();
+        let mean = norms.iter().sum::<f64>() / norms.len() as f64;
+        let sd =
+            (norms.iter().map(|n| (n - mean).powi(2)).sum::<f64>() / norms.len() as f64).sqrt();
+        let fit = match fit_trimmed(readings, MagModel::Auto, &MagCriteria::default()) {
+            Ok(f) => format!(
+                "calibrates from this motion: {} (offset [{:.4}, {:.4}, {:.4}], magnitude spread → {:.2} %)",
+                match f.model {
+                    MagModel::HardAndSoftIron => "hard and soft iron",
+                    _ => "hard iron",
+                },
+                f.hard_iron[0],
+                f.hard_iron[1],
+                f.hard_iron[2],
+                100.0 * f.residual_rel
+            ),
+            Err(e) => format!(
+                "does not calibrate from this motion: {e}{}",
+                crate::common::mag_refusal_hint(&e)
+            ),
+        };
+        writeln!(
+            out,
+            "magnetometer {name}: {} readings, magnitude {mean:.4} ± {:.2} %; {fit}",
+            readings.len(),
+            100.0 * sd / mean.max(f64::MIN_POSITIVE)
         )?;
     }
     Ok(())
