@@ -114,20 +114,4 @@ pub fn stderr_is_terminal() -> bool {
     std::io::stderr().is_terminal()
 }
 
-/// What to do about a refused magnetometer calibration, as a parenthesis to append to its
-/// message (empty when there is no advice).
-pub fn mag_refusal_hint(e: &imu_core::calib::CalibError) -> &'static str {
-    use imu_core::calib::CalibError;
-    match e {
-        CalibError::NotExcited { .. } => {
-            " (the ratio is the spread of the readings: turn the sensor through more orientations)"
-        }
-        CalibError::OutOfRange { quantity, .. } if quantity.starts_with("uncertainty") => {
-            " (turn the sensor through more orientations)"
-        }
-        CalibError::OutOfRange { quantity, .. } if quantity.contains("magnitude") => {
-            " (the field is not the same everywhere the sensor moved: calibrate away from iron and magnets)"
-        }
-        _ => "",
-    }
-}
+pub use imu_io::mag_self_calibration::refusal_hint as mag_refusal_hint;

@@ -22,6 +22,7 @@ use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
 use imu_io::chain_toml::{LoadedChain, load_chain, parse_chain};
+use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{Session, SessionConfig, Tick};
 use imu_io::sim_source::SimSource;
@@ -154,6 +155,9 @@ struct Opened {
     source: Box<dyn Source>,
     session: Session,
     info: FeedInfo,
+    /// Magnetometers a recording's own motion calibrated (`open_parts`'s `mag_pass`): each
+    /// sensor's whole calibration entry with the fit, and a line for the panel.
+    mag_calibrated: Vec<(String, SensorCalibration, String)>,
 }
 
 fn source_label(spec: &SourceSpec) -> String {
@@ -167,8 +171,15 @@ fn source_label(spec: &SourceSpec) -> String {
 
 /// Opens the request's source and a session for it; `live` holds sensor calibrations made in
 /// the app so far, which override the request's calibration file (a session re-opened by a
-/// backward seek keeps them).
-fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, FeedError> {
+/// backward seek keeps them). With `mag_pass`, a recording's magnetometers that no calibration
+/// corrects are first calibrated from its own motion, as `imu-cli replay` does
+/// (`imu_io::mag_self_calibration`).
+fn open_parts(
+    req: &ConnectRequest,
+    live: &CalibrationFile,
+    mag_pass: bool,
+) -> Result<Opened, FeedError> {
+    let mut mag_calibrated = Vec::new();
     let label = source_label(&req.source);
     let mut cfg = SessionConfig {
         collect_ticks: true,
@@ -214,6 +225,19 @@ fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, Fe
             cfg.chain = user_chain.clone();
             let src = imu_io::sources::open_file(path)
                 .map_err(|e| fatal("Cannot open the recording", e))?;
+            if mag_pass {
+                let results = calibrate_magnetometers(path, &mut cfg)
+                    .map_err(|e| fatal("Cannot read the recording", e))?;
+                for r in results.iter().filter(|r| r.fit.is_ok()) {
+                    if let Some(entry) = cfg
+                        .calibration
+                        .as_ref()
+                        .and_then(|c| c.sensor.get(&r.sensor))
+                    {
+                        mag_calibrated.push((r.sensor.clone(), *entry, r.describe()));
+                    }
+                }
+            }
             (src, true, true)
         }
         SourceSpec::Serial { path, baud } => {
@@ -273,6 +297,7 @@ fn open_parts(req: &ConnectRequest, live: &CalibrationFile) -> Result<Opened, Fe
         source,
         session,
         info,
+        mag_calibrated,
     })
 }
 
@@ -350,7 +375,8 @@ impl ImuIoFeed {
             source,
             session,
             info,
-        } = open_parts(req, &CalibrationFile::default())?;
+            mag_calibrated,
+        } = open_parts(req, &CalibrationFile::default(), true)?;
         let duration_scan = match &req.source {
             SourceSpec::Replay { path } => LengthScan::start(path),
             _ => None,
@@ -373,10 +399,21 @@ impl ImuIoFeed {
             calib_save_to: PathBuf::new(),
             duration_scan,
             refusals_reported: std::collections::BTreeSet::new(),
-            live_cal: CalibrationFile::default(),
+            // The recording's magnetometer calibration is kept like one made in the app, so a
+            // backward seek re-opens without another pass over the file.
+            live_cal: CalibrationFile {
+                sensor: mag_calibrated
+                    .iter()
+                    .map(|(name, entry, _)| (name.clone(), *entry))
+                    .collect(),
+                ..CalibrationFile::default()
+            },
             gyro_corrections: std::collections::BTreeMap::new(),
             corrections_pending: false,
-            bias_lines: std::collections::BTreeMap::new(),
+            bias_lines: mag_calibrated
+                .into_iter()
+                .map(|(name, _, line)| (format!("{name} magnetometer"), line))
+                .collect(),
         })
     }
 
@@ -775,7 +812,7 @@ impl Feed for ImuIoFeed {
             // Processing is stateful (orientations integrate): start over and run up to t_s.
             let Opened {
                 source, session, ..
-            } = open_parts(&self.req, &self.live_cal)?;
+            } = open_parts(&self.req, &self.live_cal, false)?;
             self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
@@ -1084,7 +1121,7 @@ mod tests {
                 mut source,
                 mut session,
                 ..
-            } = open_parts(&req, &CalibrationFile::default()).unwrap();
+            } = open_parts(&req, &CalibrationFile::default(), false).unwrap();
             while session.tracker().is_none() {
                 let ev = source
                     .next_event(Duration::ZERO)

@@ -120,3 +120,45 @@ fn candump_log_seeks_forwards_and_backwards() {
 fn gzip_imu_csv_seeks_forwards_and_backwards() {
     seek_through("sim-fanuc-exp4.csv.gz", &[11.0, 3.0, 13.0], 7.0);
 }
+
+/// Playing a recording back calibrates its magnetometers from their own motion first, as
+/// `imu-cli replay` does: the BROAD 06 excerpt (real data, `fixtures/REAL-DATA.md`) gets the
+/// hard and soft iron `replay` fits, the panel lists it as active, and a backward seek keeps it.
+#[test]
+fn recording_playback_calibrates_its_magnetometer_like_replay() {
+    let mut h = harness();
+    connect_replay(&mut h, &fixture("real_broad_06_fast_rotation.csv.gz"));
+    step_until(&mut h, 30.0, "samples", true, |a| {
+        a.store.samples_received > 100
+    });
+    h.step();
+    let active = || "calibrated from the recording's own motion";
+    assert!(
+        h.state()
+            .calibration
+            .active
+            .iter()
+            .any(|l| l.contains(active()) && l.contains("'imu'")),
+        "{:?}",
+        h.state().calibration.active
+    );
+    assert!(h.query_by_label_contains(active()).is_some());
+    h.state_mut().set_speed(imu_gui::Speed::Factor(10.0));
+    step_until(&mut h, 30.0, "3 s of the recording", true, |a| {
+        a.store.latest_t_s > 3.0
+    });
+    drag_position_to(&mut h, 0.5);
+    step_until(&mut h, 30.0, "the backward seek", true, |a| {
+        a.store.latest_t_s < 2.0
+    });
+    h.step();
+    assert!(
+        h.state()
+            .calibration
+            .active
+            .iter()
+            .any(|l| l.contains(active())),
+        "{:?}",
+        h.state().calibration.active
+    );
+}

@@ -6,6 +6,7 @@ pub mod chain_toml;
 pub mod error;
 pub mod estimates;
 pub mod imu_csv;
+pub mod mag_self_calibration;
 pub mod mcap_io;
 pub mod session;
 pub mod sim_source;

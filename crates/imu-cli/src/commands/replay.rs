@@ -8,15 +8,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
-use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
-use imu_core::pipeline::Calibration;
-use imu_io::calibration::{CalibrationFile, SensorCalibration};
+use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{AxisEstimation, ErrorTable, HingeAxisEstimate, Session, SessionConfig};
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
-use crate::common::{describe_chain, mag_refusal_hint, session_config, stderr_is_terminal};
+use crate::common::{describe_chain, session_config, stderr_is_terminal};
 
 /// Where estimates go.
 enum Out {
@@ -134,84 +132,6 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
     Ok(())
 }
 
-/// `replay --mag-calibration auto`: a first pass of the session pipeline (no tracker, no rows)
-/// collects each sensor's magnetometer readings over the whole recording, and
-/// `imu_core::calib::magnetic::fit_trimmed` fits them as `calibrate --mag` does. Accepted fits
-/// join `cfg.calibration` for the sensors whose calibration has no magnetometer correction;
-/// every sensor gets a line on stderr (unless `quiet`). Nothing happens when the recording cannot
-/// have magnetometer readings (an imu-csv file without `mag` columns, raw records whose sensor
-/// model has no magnetometer).
-fn calibrate_mags_first(
-    input: &Path,
-    source: &dyn Source,
-    cfg: &mut SessionConfig,
-    quiet: bool,
-) -> Result<()> {
-    let may_have_mag = match source.csv_layout() {
-        Some(layout) => layout.sensors.iter().any(|s| s.has_mag()),
-        None => std::iter::once(&cfg.pipeline)
-            .chain(cfg.module_pipelines.values())
-            .any(|p| p.mag_model != imu_core::pipeline::MagModel::None),
-    };
-    if !may_have_mag {
-        return Ok(());
-    }
-    let mut source = open_file(input)?;
-    let mut first = cfg.clone();
-    first.axis_estimation = AxisEstimation::CollectOnly;
-    first.collect_ticks = false;
-    first.mcap_samples = false;
-    first.collect_mag = true;
-    let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    drive(source.as_mut(), &mut session, |_, _| {})?;
-    for (name, readings) in session.mag_readings() {
-        let calibrated = cfg
-            .calibration
-            .as_ref()
-            .and_then(|c| c.sensor.get(&name))
-            .is_some_and(|c| c.pipeline().corrects_mag());
-        if calibrated {
-            continue;
-        }
-        match fit_trimmed(readings, MagModel::Auto, &MagCriteria::default()) {
-            Ok(f) => {
-                if !quiet {
-                    eprintln!(
-                        "magnetometer of '{name}': {} from the recording's own motion ({} of {} readings, spread {:.2}; magnitude spread {:.2} % → {:.2} %; --mag-calibration off to keep the readings as they are)",
-                        match f.model {
-                            MagModel::HardAndSoftIron => "hard and soft iron calibrated",
-                            _ => "hard iron calibrated",
-                        },
-                        f.samples,
-                        readings.len(),
-                        f.spread,
-                        100.0 * f.residual_rel_before,
-                        100.0 * f.residual_rel
-                    );
-                }
-                let file = cfg.calibration.get_or_insert_with(CalibrationFile::default);
-                let entry = file
-                    .sensor
-                    .entry(name)
-                    .or_insert_with(|| SensorCalibration::from_pipeline(&Calibration::NONE));
-                entry.mag_hard_iron = Some(f.hard_iron);
-                entry.mag_soft_iron = Some(f.soft_iron);
-                entry.mag_field_norm = Some(f.field_norm);
-                entry.mag_residual_rel = Some(f.residual_rel);
-            }
-            Err(e) => {
-                if !quiet {
-                    eprintln!(
-                        "magnetometer of '{name}': used uncalibrated, the recording does not calibrate it ({e}){}",
-                        mag_refusal_hint(&e)
-                    );
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
 /// One hinge's name and its fit (or why there is none).
 pub type HingeFit = (String, std::result::Result<HingeAxisEstimate, String>);
 
@@ -242,7 +162,18 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let mut cfg = session_config(&a.processing, source.as_ref())?;
     estimate_axes_first(a, &mut cfg, a.quiet)?;
     if a.mag_calibration == MagSelfCalibration::Auto {
-        calibrate_mags_first(&a.input, source.as_ref(), &mut cfg, a.quiet)?;
+        // What the recording's own motion says about magnetometers the calibration leaves
+        // uncorrected (imu_io::mag_self_calibration; the GUI's playback does the same).
+        for r in calibrate_magnetometers(&a.input, &mut cfg)? {
+            if !a.quiet {
+                let off = if r.fit.is_ok() {
+                    "; --mag-calibration off keeps the readings as they are"
+                } else {
+                    ""
+                };
+                eprintln!("{}{off}", r.describe());
+            }
+        }
     }
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
     if let Some(out) = &a.out {
