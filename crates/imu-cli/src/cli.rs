@@ -25,7 +25,8 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Show what a recording holds: channels, modules, durations, rates, gaps, decode errors.
     Info(InfoArgs),
-    /// Compute a calibration file: bias and noise from a rest segment, axes from a single-axis move.
+    /// Compute a calibration file: bias and noise from a rest segment, axes from a single-axis
+    /// move, magnetometer hard and soft iron from turning the sensors every way.
     Calibrate(CalibrateArgs),
     /// List the serial ports of this machine.
     Ports,

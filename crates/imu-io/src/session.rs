@@ -1056,8 +1056,8 @@ impl Session {
     }
 
     /// With [`SessionConfig::collect_mag`]: each sensor's clean magnetometer readings so far
-    /// (before any magnetometer correction only if the calibration has none), by sensor name;
-    /// sensors without any are left out.
+    /// (the pipeline's output: corrected if the calibration corrects the magnetometer), by
+    /// sensor name; sensors without any are left out.
     pub fn mag_readings(&self) -> Vec<(String, &[[f32; 3]])> {
         self.mag_readings
             .iter()
@@ -1806,4 +1806,32 @@ pub fn apply_calibration(chain: &LoadedChain, cal: &CalibrationFile) -> Result<L
 /// `m<N>` for module `N` (re-exported for front ends).
 pub fn default_module_name(id: u8) -> String {
     module_name(id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Beyond the limit the kept readings are thinned evenly: every one of the first, every
+    /// second or fourth of the later ones, first and last kept, never more than the limit.
+    #[test]
+    fn mag_readings_thin_evenly_within_the_limit() {
+        let mut r = MagReadings::default();
+        let n = 2 * MAG_READINGS_MAX + MAG_READINGS_MAX / 2;
+        for k in 0..n {
+            r.push([k as f32, 0.0, 0.0]);
+        }
+        assert!(r.values.len() <= MAG_READINGS_MAX, "{}", r.values.len());
+        assert!(r.values.len() > MAG_READINGS_MAX / 2, "{}", r.values.len());
+        assert_eq!(r.values[0][0], 0.0);
+        let step = r.values[1][0] - r.values[0][0];
+        assert!(
+            r.values.windows(2).all(|w| w[1][0] - w[0][0] == step),
+            "even spacing"
+        );
+        assert!(
+            n as f32 - r.values.last().unwrap()[0] <= step,
+            "reaches the end"
+        );
+    }
 }
