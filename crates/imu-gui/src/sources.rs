@@ -1008,7 +1008,10 @@ impl Feed for ImuIoFeed {
                     let fit = match fit_trimmed(r, MagModel::Auto, &MagCriteria::default()) {
                         Ok(f) => f,
                         Err(e) => {
-                            lines.push(format!("{name}: magnetometer refused — {e}"));
+                            lines.push(format!(
+                                "{name}: magnetometer refused — {e}{}",
+                                imu_io::mag_self_calibration::refusal_hint(&e)
+                            ));
                             continue;
                         }
                     };
@@ -1022,8 +1025,7 @@ impl Feed for ImuIoFeed {
                         ..p.calibration()
                     });
                     let mut sc = SensorCalibration::from_pipeline(&p.calibration());
-                    sc.mag_field_norm = Some(fit.field_norm);
-                    sc.mag_residual_rel = Some(fit.residual_rel);
+                    sc.set_mag_fit(&fit);
                     let what = match fit.model {
                         MagModel::HardAndSoftIron => "hard and soft iron",
                         _ => "hard iron",

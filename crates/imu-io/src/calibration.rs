@@ -94,6 +94,14 @@ impl SensorCalibration {
         }
     }
 
+    /// Sets the four `mag_` fields from a magnetometer fit.
+    pub fn set_mag_fit(&mut self, f: &imu_core::calib::magnetic::MagFit) {
+        self.mag_hard_iron = Some(f.hard_iron);
+        self.mag_soft_iron = Some(f.soft_iron);
+        self.mag_field_norm = Some(f.field_norm);
+        self.mag_residual_rel = Some(f.residual_rel);
+    }
+
     /// The pipeline's calibration struct.
     pub fn pipeline(&self) -> Calibration {
         Calibration {

@@ -115,14 +115,10 @@ pub fn calibrate_magnetometers(
         let fit = fit_trimmed(readings, MagModel::Auto, &MagCriteria::default());
         if let Ok(f) = &fit {
             let file = cfg.calibration.get_or_insert_with(CalibrationFile::default);
-            let entry = file
-                .sensor
+            file.sensor
                 .entry(name.clone())
-                .or_insert_with(|| SensorCalibration::from_pipeline(&Calibration::NONE));
-            entry.mag_hard_iron = Some(f.hard_iron);
-            entry.mag_soft_iron = Some(f.soft_iron);
-            entry.mag_field_norm = Some(f.field_norm);
-            entry.mag_residual_rel = Some(f.residual_rel);
+                .or_insert_with(|| SensorCalibration::from_pipeline(&Calibration::NONE))
+                .set_mag_fit(f);
         }
         done.push(MagSelfCalibration {
             sensor: name,

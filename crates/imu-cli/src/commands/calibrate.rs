@@ -298,10 +298,7 @@ fn mag_calibration(
                 let Some(entry) = file.sensor.get_mut(name) else {
                     continue;
                 };
-                entry.mag_hard_iron = Some(f.hard_iron);
-                entry.mag_soft_iron = Some(f.soft_iron);
-                entry.mag_field_norm = Some(f.field_norm);
-                entry.mag_residual_rel = Some(f.residual_rel);
+                entry.set_mag_fit(&f);
                 let what = match f.model {
                     MagModel::HardAndSoftIron => "hard and soft iron",
                     _ => "hard iron",
