@@ -1,6 +1,6 @@
 //! Property test of the magnetometer calibration (`imu_core::calib::magnetic`): for random hard
-//! iron (up to 60 µT per axis, beyond the earth field), random symmetric soft iron (scale and
-//! coupling up to ±12 %), a random field (25–65 µT, any dip) and a random noise level, readings
+//! iron (up to 60 µT per axis, beyond the earth field), random symmetric soft iron (scale up to
+//! ±8 %, coupling up to ±4 %: axis ratios within the 1.5 the fit accepts), a random field (25–65 µT, any dip) and a random noise level, readings
 //! over the whole sphere of orientations give the hard iron back, a soft-iron matrix that undoes
 //! the distortion, and a constant corrected magnitude; the same readings confined to a turn
 //! about one axis are refused, never fitted.
@@ -25,16 +25,18 @@ proptest! {
     #[test]
     fn recovers_random_hard_and_soft_iron(
         b in prop::array::uniform3(-60.0f64..60.0),
-        e in prop::array::uniform6(-0.12f64..0.12),
+        diag in prop::array::uniform3(-0.08f64..0.08),
+        off in prop::array::uniform3(-0.04f64..0.04),
         field_ut in 25.0f64..65.0,
         dip_deg in -80.0f64..80.0,
         noise_ut in 0.0f64..0.4,
         seed in any::<u64>(),
     ) {
+        // Eigenvalues within 1 ± 0.16: an axis ratio below the 1.5 the fit accepts.
         let d = Matrix3::new(
-            1.0 + e[0], e[3], e[4],
-            e[3], 1.0 + e[1], e[5],
-            e[4], e[5], 1.0 + e[2],
+            1.0 + diag[0], off[0], off[1],
+            off[0], 1.0 + diag[1], off[2],
+            off[1], off[2], 1.0 + diag[2],
         );
         let dip = dip_deg.to_radians();
         let h = Vector3::new(dip.cos(), 0.0, -dip.sin()) * field_ut;
