@@ -218,7 +218,7 @@ fn magnetometers(out: &mut dyn Write, session: &Session) -> Result<()> {
             (norms.iter().map(|n| (n - mean).powi(2)).sum::<f64>() / norms.len() as f64).sqrt();
         let fit = match fit_trimmed(readings, MagModel::Auto, &MagCriteria::default()) {
             Ok(f) => format!(
-                "calibrates from this motion: {} (offset [{:.4}, {:.4}, {:.4}], magnitude spread → {:.2} %)",
+                "calibrates from this motion: {} (offset [{:.4}, {:.4}, {:.4}] ± {:.2} % of the field, magnitude spread → {:.2} %)",
                 match f.model {
                     MagModel::HardAndSoftIron => "hard and soft iron",
                     _ => "hard iron",
@@ -226,6 +226,7 @@ fn magnetometers(out: &mut dyn Write, session: &Session) -> Result<()> {
                 f.hard_iron[0],
                 f.hard_iron[1],
                 f.hard_iron[2],
+                100.0 * f.offset_sd_rel,
                 100.0 * f.residual_rel
             ),
             Err(e) => format!(

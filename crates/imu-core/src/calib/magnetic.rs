@@ -85,7 +85,7 @@ impl Default for MagCriteria {
     /// spread 0.25 (sphere: e.g. a sensor tilted up to 40° at every heading, with the field's
     /// dip of 66°) and 0.45 (ellipsoid: about a hemisphere); semi-axes within a factor of 1.5;
     /// corrected magnitude within 8 % RMS. Measured on the BROAD trials: the accepted ones
-    /// have offset standard deviations of 0.1–0.8 %, the one whose sensor hardly turns 3.2 %.
+    /// have offset standard deviations of 0.13–0.38 %, the one whose sensor hardly turns 3.0 %.
     fn default() -> Self {
         Self {
             min_samples: 100,
