@@ -6,8 +6,9 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{
-    calibration_result, connect_replay, connect_sim, disconnect, drag_position_to, harness,
-    oldest_t_s, record_for, start_axis_calibration, step_until, stop_recording, temp_dir,
+    calibration_result, connect_replay, connect_sim, disconnect, drag_position_to, finish_at_end,
+    harness, oldest_t_s, record_for, start_axis_calibration, start_calibration, step_until,
+    stop_recording, temp_dir,
 };
 use egui_kittest::kittest::Queryable;
 use imu_gui::backend::CalibrationState;
@@ -109,10 +110,7 @@ fn axis_calibration_from_a_single_axis_move_is_guided_and_saved() {
     // The guidance names the module and the angle.
     h.step();
     assert!(h.query_by_label_contains("Rotate module 2").is_some());
-    h.state_mut().set_speed(imu_gui::Speed::Max);
-    step_until(&mut h, 120.0, "the move to be over", true, |a| a.ended);
-    h.step();
-    h.get_by_label("Finish").click();
+    finish_at_end(&mut h);
     let summary = calibration_result(&mut h);
     assert!(
         summary.iter().any(|l| l.contains("rotation axis")),
@@ -147,16 +145,10 @@ fn magnetometer_calibration_is_guided_applied_and_saved() {
     h.step();
     h.get_by_label("Magnetometer").click();
     h.step();
-    h.get_by_label("Start calibration").click();
-    step_until(&mut h, 30.0, "collection to start", true, |a| {
-        matches!(a.calibration.state, CalibrationState::Collecting { .. })
-    });
+    start_calibration(&mut h);
     h.step();
     assert!(h.query_by_label_contains("figure eights").is_some());
-    h.state_mut().set_speed(imu_gui::Speed::Max);
-    step_until(&mut h, 120.0, "the motion to be over", true, |a| a.ended);
-    h.step();
-    h.get_by_label("Finish").click();
+    finish_at_end(&mut h);
     let summary = calibration_result(&mut h);
     println!("{}", summary.join("\n"));
     assert!(
@@ -182,14 +174,8 @@ fn magnetometer_calibration_is_guided_applied_and_saved() {
     connect_sim(&mut h, "rest", 1);
     h.get_by_label("Magnetometer").click();
     h.step();
-    h.get_by_label("Start calibration").click();
-    step_until(&mut h, 30.0, "collection to start", true, |a| {
-        matches!(a.calibration.state, CalibrationState::Collecting { .. })
-    });
-    h.state_mut().set_speed(imu_gui::Speed::Max);
-    step_until(&mut h, 120.0, "the rest to be over", true, |a| a.ended);
-    h.step();
-    h.get_by_label("Finish").click();
+    start_calibration(&mut h);
+    finish_at_end(&mut h);
     step_until(&mut h, 60.0, "the refusal", true, |a| {
         matches!(a.calibration.state, CalibrationState::Failed { .. })
     });

@@ -150,10 +150,23 @@ pub fn start_axis_calibration(
     h.state_mut().calibration.angle_deg = angle_deg;
     h.state_mut().calibration.save_path = save_to.display().to_string();
     h.step();
+    start_calibration(h);
+}
+
+/// Clicks Start calibration (the form as it is) and waits until collection runs.
+pub fn start_calibration(h: &mut Harness<'static, GuiApp>) {
     h.get_by_label("Start calibration").click();
     step_until(h, 30.0, "collection to start", true, |a| {
         matches!(a.calibration.state, CalibrationState::Collecting { .. })
     });
+}
+
+/// Plays the source to its end at full speed, then clicks Finish (of a running calibration).
+pub fn finish_at_end(h: &mut Harness<'static, GuiApp>) {
+    h.state_mut().set_speed(imu_gui::Speed::Max);
+    step_until(h, 120.0, "the end of the stream", true, |a| a.ended);
+    h.step();
+    h.get_by_label("Finish").click();
 }
 
 /// Waits for the running calibration's result; returns its summary lines (fails when it
