@@ -803,11 +803,17 @@ impl StaticCalibrator {
         &self.acc
     }
 
-    /// Duration so far, s.
+    /// Duration so far, s: the time the samples stand for, one mean sample interval each, so
+    /// `n` samples at `rate_hz` cover `n / rate_hz` (the span from the first to the last time
+    /// stamp is one interval shorter: a 1 s window `0..=1` holds 286 samples at 285.714 Hz,
+    /// whose stamps span only 0.9975 s).
     pub fn duration_s(&self) -> f32 {
         match self.t0_us {
-            Some(t0) => self.last_t_us.saturating_sub(t0) as f32 * 1.0e-6,
-            None => 0.0,
+            Some(t0) if self.samples >= 2 => {
+                let span_s = self.last_t_us.saturating_sub(t0) as f32 * 1.0e-6;
+                span_s * self.samples as f32 / (self.samples - 1) as f32
+            }
+            _ => 0.0,
         }
     }
 

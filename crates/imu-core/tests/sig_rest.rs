@@ -112,6 +112,37 @@ fn calibration_refuses_a_moving_segment_with_evidence() {
     }
 }
 
+/// A one-second window holds `rate_hz` samples plus one (both ends), and its samples stand for
+/// one second although their stamps span one interval less: `calibrate --rest 0:1` of a
+/// 285.714 Hz recording was refused at "0.998 s" before the duration counted that interval.
+#[test]
+fn duration_counts_one_interval_per_sample() {
+    let mut rng = Rng(5);
+    let period_us = 3_500u64; // 285.714 Hz
+    let fill = |n: u64, rng: &mut Rng| {
+        let mut cal = StaticCalibrator::new();
+        for k in 0..n {
+            let (g, a) = still(rng);
+            cal.push(k * period_us, g, a);
+        }
+        cal
+    };
+    // The stamps 0..=1 s: 286 samples, covering 286 × 3.5 ms = 1.001 s.
+    let cal = fill(286, &mut rng);
+    assert!((cal.duration_s() - 1.001).abs() < 1e-4, "{}", cal.duration_s());
+    let c = cal.finish(&CalibrationCriteria::default());
+    assert!(c.is_ok(), "{c:?}");
+    assert!((c.unwrap().duration_s - 1.001).abs() < 1e-4);
+    // One sample less covers 0.9975 s: refused, and the message says so.
+    let e = fill(285, &mut rng)
+        .finish(&CalibrationCriteria::default())
+        .unwrap_err();
+    assert!(matches!(e, CalibrationError::TooShort { .. }), "{e}");
+    assert!(e.to_string().contains("0.998 s"), "{e}");
+    // A single sample stands for no duration.
+    assert_eq!(fill(1, &mut rng).duration_s(), 0.0);
+}
+
 #[test]
 fn calibration_refuses_too_short_and_wrong_gravity() {
     let mut rng = Rng(3);
