@@ -849,6 +849,15 @@ impl ModulePipeline {
         }
     }
 
+    /// Replaces only the magnetometer correction `W·(m − b)` of the calibration (hard iron
+    /// `b`, soft iron `W`, e.g. a fit from the motion so far), leaving the bias, its tracking
+    /// and the variances as they are. Samples from the next one on are corrected.
+    pub fn set_mag_calibration(&mut self, hard_iron: Vec3, soft_iron: [[f32; 3]; 3]) {
+        self.calibration.mag_hard_iron = hard_iron;
+        self.calibration.mag_soft_iron = soft_iron;
+        self.mag_corrected = self.calibration.corrects_mag();
+    }
+
     /// The current calibration, with the gyro bias as currently tracked.
     pub fn calibration(&self) -> Calibration {
         Calibration {

@@ -2284,6 +2284,19 @@ impl Tracker {
             .and_then(|s| s.ori.as_ref())
     }
 
+    /// Sensor `i`'s magnetometer calibration changed (its samples from now on are corrected
+    /// differently): its orientation filter forgets the magnetic reference learnt on the old
+    /// correction and takes its heading from the next reading
+    /// ([`OriFilter::restart_mag_reference`]). The 6D orientation, the bias and the joints keep
+    /// their state. Returns whether the sensor runs a filter.
+    pub fn restart_mag_reference(&mut self, i: usize) -> bool {
+        if i >= self.sensor_count() || !self.sensors[i].filtered {
+            return false;
+        }
+        self.sensors[i].filter.restart_mag_reference();
+        true
+    }
+
     /// Whether sensor `i` has started (has its start orientation and integrates).
     pub fn sensor_started(&self, i: usize) -> bool {
         i < self.sensor_count() && self.sensors[i].started

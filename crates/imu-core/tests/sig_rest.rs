@@ -129,7 +129,11 @@ fn duration_counts_one_interval_per_sample() {
     };
     // The stamps 0..=1 s: 286 samples, covering 286 × 3.5 ms = 1.001 s.
     let cal = fill(286, &mut rng);
-    assert!((cal.duration_s() - 1.001).abs() < 1e-4, "{}", cal.duration_s());
+    assert!(
+        (cal.duration_s() - 1.001).abs() < 1e-4,
+        "{}",
+        cal.duration_s()
+    );
     let c = cal.finish(&CalibrationCriteria::default());
     assert!(c.is_ok(), "{c:?}");
     assert!((c.unwrap().duration_s - 1.001).abs() < 1e-4);

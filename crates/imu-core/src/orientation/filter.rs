@@ -452,6 +452,29 @@ impl OriFilter {
         }
     }
 
+    /// Forgets the magnetic reference (field norm and dip, disturbance state) and takes the
+    /// heading from the next magnetometer reading as at the first one, keeping the 6D
+    /// orientation and the bias. For when the magnetometer's calibration changes mid-stream:
+    /// the corrected field differs from the one the reference was learnt on, and would
+    /// otherwise count as a disturbance (readings ignored for up to
+    /// [`OriParams::mag_max_rejection_s`]) before it became the new reference.
+    pub fn restart_mag_reference(&mut self) {
+        let fresh = OriState::new(self.p0, self.params.gyr_axes_present);
+        let s = &mut self.state;
+        s.mag_norm_dip_lp = fresh.mag_norm_dip_lp;
+        s.mag_lp_started = fresh.mag_lp_started;
+        s.mag_ref_norm = fresh.mag_ref_norm;
+        s.mag_ref_dip_rad = fresh.mag_ref_dip_rad;
+        s.mag_cand_norm = fresh.mag_cand_norm;
+        s.mag_cand_dip_rad = fresh.mag_cand_dip_rad;
+        s.mag_cand_t_s = fresh.mag_cand_t_s;
+        s.mag_undisturbed_t_s = fresh.mag_undisturbed_t_s;
+        s.mag_reject_t_s = fresh.mag_reject_t_s;
+        s.mag_disturbed = fresh.mag_disturbed;
+        s.k_mag_init = fresh.k_mag_init;
+        s.mag_seen = fresh.mag_seen;
+    }
+
     /// Feeds one sample and returns the updated estimate. Never panics; a non-finite or saturated
     /// value is skipped (its sensor's update is left out) and flagged.
     pub fn update(&mut self, sample: &ImuSample) -> OriOutput {
