@@ -91,6 +91,13 @@ pub struct RecordArgs {
     /// No live statistics.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Magnetometers the calibration file does not calibrate: `auto` (= `online`) fits their
+    /// hard iron (and soft iron, when the motion allows) to the readings so far, retried every
+    /// 5 s from 10 s of readings on, and corrects them, and the estimates written, from the
+    /// moment a fit is accepted (the raw data are recorded as received either way); `off`
+    /// uses the readings as they are.
+    #[arg(long, value_enum, default_value_t = MagSelfCalibration::Auto)]
+    pub mag_calibration: MagSelfCalibration,
     /// Processing options.
     #[command(flatten)]
     pub processing: ProcessingArgs,
@@ -109,7 +116,9 @@ pub struct ReplayArgs {
     pub quiet: bool,
     /// Magnetometers the calibration file does not calibrate: `auto` fits their hard iron (and
     /// soft iron, when the motion allows) over the whole recording first, as `calibrate --mag`
-    /// does, and uses the fit when it is accepted; `off` uses the readings as they are.
+    /// does, and uses the fit when it is accepted; `online` fits them from the readings so far,
+    /// as `record` does live, and corrects from the moment a fit is accepted; `off` uses the
+    /// readings as they are.
     #[arg(long, value_enum, default_value_t = MagSelfCalibration::Auto)]
     pub mag_calibration: MagSelfCalibration,
     /// Processing options.
@@ -117,11 +126,15 @@ pub struct ReplayArgs {
     pub processing: ProcessingArgs,
 }
 
-/// `replay --mag-calibration`.
+/// `replay --mag-calibration`, `record --mag-calibration`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum MagSelfCalibration {
-    /// Calibrate from the recording's own motion where the fit is accepted.
+    /// Calibrate from the recording's own motion where the fit is accepted (replay: over the
+    /// whole file first; record: as `online`).
     Auto,
+    /// Calibrate from the readings so far, retried every 5 s from 10 s on until a fit is
+    /// accepted, and correct from then on.
+    Online,
     /// No calibration beyond the calibration file's.
     Off,
 }

@@ -233,3 +233,177 @@ fn simulated_gimbal_gets_its_offset_and_bad_requests_are_refused() {
     assert!(e.contains("nothing to calibrate"), "{e}");
     assert!(!out.exists(), "no file from a refused calibration");
 }
+
+/// `replay INPUT --mag-calibration online --out OUT.csv`: the estimates and the stderr.
+fn replay_online(input: &Path, out: &Path) -> (real_common::Table, String) {
+    let (_, err) = ok_output(&[
+        "replay",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--mag-calibration",
+        "online",
+    ]);
+    (real_common::Table::read(out), err)
+}
+
+/// The time a live fit applies from, from its note ("… calibrated at 30.0 s from the motion
+/// so far …"), relative to the first row.
+fn online_fit_at_s(stderr: &str) -> f64 {
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("calibrated at") && l.contains("from the motion so far"))
+        .unwrap_or_else(|| panic!("no live calibration in:\n{stderr}"));
+    let at = line.split("calibrated at ").nth(1).unwrap();
+    at.split(" s").next().unwrap().parse().unwrap()
+}
+
+/// 9D total RMSE (degrees) of `est` against `input`'s `gt.imu` over the rows whose `t` is at
+/// least `from_s` after the first row's.
+fn total_deg_from(input: &real_common::Table, est: &real_common::Table, from_s: f64) -> f64 {
+    real_common::assert_same_rows(input, est);
+    let t = input.column("t");
+    let mut errs = Vec::new();
+    for i in 0..t.len() {
+        if t[i] - t[0] < from_s {
+            continue;
+        }
+        if let (Some(g), Some(e)) = (input.quat("gt.imu", i), est.quat("imu", i)) {
+            errs.push((e * g.inverse()).angle());
+        }
+    }
+    assert!(errs.len() > 100, "{} scored rows", errs.len());
+    real_common::rms_deg(&errs)
+}
+
+/// Live calibration (what `record` and the GUI's live sources do), through `replay
+/// --mag-calibration online`, which runs the same session over a file: the distorted
+/// magnetometer is corrected from the moment its fit is accepted, the rows before that are
+/// exactly those of `--mag-calibration off`, and an MCAP output carries the fit as a
+/// `mag-calibration` metadata record. Measured when written (dev profile): imu9-random
+/// (60 s, seed 1) calibrated at 30.0 s, 9D total RMSE from 10 s later 81.8° uncorrected, 2.9°
+/// live, 5.8° undistorted (whose own 2 µT offsets stay uncorrected there).
+#[test]
+fn live_calibration_corrects_a_distorted_stream_from_the_moment_it_is_accepted() {
+    let dir = tmp("mag-online");
+    let clean = dir.join("imu9.csv");
+    simulate("imu9-random", 60.0, &clean);
+    let bad = dir.join("imu9-distorted.csv");
+    distort(&clean, &bad);
+    let input = real_common::Table::read(&bad);
+
+    let (online, err) = replay_online(&bad, &dir.join("online.csv"));
+    let at_s = online_fit_at_s(&err);
+    assert!(at_s < 45.0, "calibrated only at {at_s} s:\n{err}");
+    let off_path = dir.join("off.csv");
+    replay_to(&bad, &off_path, OFF);
+    let off = real_common::Table::read(&off_path);
+    let undistorted_path = dir.join("undistorted.csv");
+    replay_to(&clean, &undistorted_path, OFF);
+    let undistorted = real_common::Table::read(&undistorted_path);
+    let from = at_s + 10.0;
+    let (e_off, e_online, e_clean) = (
+        total_deg_from(&input, &off, from),
+        total_deg_from(&input, &online, from),
+        total_deg_from(&real_common::Table::read(&clean), &undistorted, from),
+    );
+    eprintln!(
+        "imu9-random 60 s: calibrated live at {at_s:.1} s; 9D total RMSE from {from:.1} s: \
+         uncorrected {e_off:.2}°, live {e_online:.2}°, undistorted {e_clean:.2}°"
+    );
+    assert!(e_off > 20.0, "{e_off:.2}°");
+    assert!(e_online < e_clean + 1.0, "{e_online:.2}° vs {e_clean:.2}°");
+
+    // Until the fit the session is the uncorrected one, row for row.
+    let t = input.column("t");
+    let q = |tab: &real_common::Table, i: usize| tab.quat_raw("imu", i).map(f64::to_bits);
+    let before = (0..t.len()).filter(|&i| t[i] - t[0] < at_s - 0.01);
+    for i in before {
+        assert_eq!(q(&online, i), q(&off, i), "row {i} (t {:.3} s)", t[i]);
+    }
+
+    let mcap = dir.join("online.mcap");
+    let (_, err) = ok_output(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--out",
+        mcap.to_str().unwrap(),
+        "--mag-calibration",
+        "online",
+    ]);
+    assert!(err.contains("calibrated at"), "{err}");
+    if let Some(report) = real_common::validate_mcap(&mcap, false) {
+        let names = report["metadata"].as_array().unwrap();
+        assert!(
+            names.iter().any(|n| n == "mag-calibration"),
+            "metadata records: {names:?}"
+        );
+    }
+}
+
+/// A magnetometer that is calibrated already (BROAD's) is left alone live: a fit to part of
+/// the sphere, or to a field disturbed somewhere in it, barely lowers the magnitude spread
+/// and can cost more than it gives (on the BROAD trials 01, 06, 21, 24, 28 accepting such fits
+/// gave 9D total RMSE 2.04 / 3.20 / 3.46 / 1.42 / 4.63° against 1.82 / 3.99 / 4.06 / 1.56 /
+/// 2.08° uncorrected). So the excerpt's estimates are those without calibration, to the bit;
+/// distorted, it is calibrated within its 24 s and gets close to the undistorted estimates.
+/// Measured when written: distorted, live, from 16 s on: 2.1° (whole-file fit 1.2°,
+/// uncorrected 55.5°).
+#[test]
+fn live_calibration_leaves_a_calibrated_magnetometer_alone_and_fixes_a_distorted_one() {
+    let dir = tmp("mag-online-real");
+    let src = fixture("real_broad_06_fast_rotation.csv.gz");
+    let (online, err) = replay_online(&src, &dir.join("online.csv"));
+    assert!(err.contains("too little to trust live"), "{err}");
+    let off_path = dir.join("off.csv");
+    replay_to(&src, &off_path, OFF);
+    let off = real_common::Table::read(&off_path);
+    assert_eq!(online.rows.len(), off.rows.len());
+    for i in 0..off.rows.len() {
+        let bits = |tab: &real_common::Table| tab.quat_raw("imu", i).map(f64::to_bits);
+        assert_eq!(bits(&online), bits(&off), "row {i}");
+    }
+
+    let bad = dir.join("distorted.csv");
+    distort(&src, &bad);
+    let input = real_common::Table::read(&bad);
+    let (online, err) = replay_online(&bad, &dir.join("online-distorted.csv"));
+    let at_s = online_fit_at_s(&err);
+    assert!(at_s <= 15.0, "calibrated at {at_s} s:\n{err}");
+    let e = total_deg_from(&input, &online, 16.0);
+    eprintln!(
+        "BROAD 06 excerpt distorted, calibrated live at {at_s:.1} s: 9D total RMSE from 16 s {e:.2}°"
+    );
+    assert!(e < 3.0, "{e:.2}°");
+}
+
+/// `record` calibrates live by default and says so; `--mag-calibration off` does not try.
+#[test]
+fn record_calibrates_magnetometers_live_unless_told_not_to() {
+    let dir = tmp("mag-online-record");
+    let out = dir.join("rec.mcap");
+    let args = |extra: &[&str]| {
+        let mut a: Vec<String> = [
+            "record",
+            "--sim",
+            "imu9-random",
+            "--fast",
+            "--duration",
+            "20",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .map(str::to_string)
+        .into();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    // The simulated gimbal turns too little within 20 s for a fit: the note says why.
+    let (_, err) = ok_output(&args(&[]));
+    assert!(
+        err.contains("magnetometer of 'imu': at 1") && err.contains("still collecting"),
+        "{err}"
+    );
+    let (_, err) = ok_output(&args(&["--mag-calibration", "off"]));
+    assert!(!err.contains("magnetometer of"), "{err}");
+}

@@ -17,7 +17,7 @@ use imu_core::SampleFlags;
 use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
 use imu_core::calib::single_axis::PeakIntegrator;
 use imu_core::chain::Kind;
-use imu_core::pipeline::{Calibration, TimeUnwrapper};
+use imu_core::pipeline::TimeUnwrapper;
 use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
@@ -204,6 +204,11 @@ fn open_parts(
         cfg.calibration = Some(cal);
     }
     let mut duration_s = None;
+    // A live source's magnetometers calibrate from the motion so far (as `imu-cli record`
+    // does); a recording's from the whole file, by the pass below.
+    if !matches!(req.source, SourceSpec::Replay { .. }) {
+        cfg.mag_online = Some(imu_io::session::MagOnline::default());
+    }
     let (source, paced, seekable): (Box<dyn Source>, bool, bool) = match &req.source {
         SourceSpec::Sim { scenario, seed } => {
             let sim = SimSource::new(scenario, *seed, None, false)
@@ -357,6 +362,8 @@ pub struct ImuIoFeed {
     /// Sensors whose refused samples were already reported (once per source, also across a
     /// re-open for a backward seek).
     refusals_reported: std::collections::BTreeSet<String>,
+    /// Live magnetometer calibrations of this session already taken into `live_cal`.
+    online_fits_seen: usize,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -399,6 +406,7 @@ impl ImuIoFeed {
             calib_save_to: PathBuf::new(),
             duration_scan,
             refusals_reported: std::collections::BTreeSet::new(),
+            online_fits_seen: 0,
             // The recording's magnetometer calibration is kept like one made in the app, so a
             // backward seek re-opens without another pass over the file.
             live_cal: CalibrationFile {
@@ -415,6 +423,30 @@ impl ImuIoFeed {
                 .map(|(name, _, line)| (format!("{name} magnetometer"), line))
                 .collect(),
         })
+    }
+
+    /// Keeps the magnetometer calibrations the session made live (`MagOnline`) like one made
+    /// in the app: listed with the calibrations, saved with them, and applied again when a
+    /// backward seek re-opens the source.
+    fn take_online_mag_fits(&mut self) {
+        let fits = self.session.mag_online_fits();
+        if fits.len() <= self.online_fits_seen {
+            return;
+        }
+        let new: Vec<_> = fits[self.online_fits_seen..].to_vec();
+        self.online_fits_seen = fits.len();
+        for f in new {
+            // Only the magnetometer part: the bias keeps being learnt as it was.
+            self.live_cal
+                .sensor
+                .entry(f.sensor.clone())
+                .or_insert_with(|| {
+                    SensorCalibration::from_pipeline(&imu_core::pipeline::Calibration::NONE)
+                })
+                .set_mag_fit(&f.fit);
+            self.bias_lines
+                .insert(format!("{} magnetometer", f.sensor), f.describe());
+        }
     }
 
     /// Hands the axis calibrations' gyro corrections to the tracker once it exists.
@@ -696,6 +728,7 @@ impl Feed for ImuIoFeed {
                         .feed(event)
                         .map_err(|e| fatal(&format!("Processing {} failed", self.info.label), e))?;
                     self.apply_corrections()?;
+                    self.take_online_mag_fits();
                     self.take_ticks(out);
                 }
                 Ok(None) => {
@@ -816,6 +849,7 @@ impl Feed for ImuIoFeed {
             self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
+            self.online_fits_seen = 0;
             self.t0_s = None;
             self.now_s = 0.0;
             self.ended = false;
@@ -1015,15 +1049,12 @@ impl Feed for ImuIoFeed {
                             continue;
                         }
                     };
-                    let Some(p) = self.session.pipeline_mut(i) else {
+                    // The rest of the module's calibration (bias as tracked now) stays; the
+                    // heading restarts from the corrected field.
+                    self.session.apply_mag_fit(i, &fit);
+                    let Some(p) = self.session.pipeline(i) else {
                         continue;
                     };
-                    // The rest of the module's calibration (bias as tracked now) stays.
-                    p.set_calibration(&Calibration {
-                        mag_hard_iron: fit.hard_iron,
-                        mag_soft_iron: fit.soft_iron,
-                        ..p.calibration()
-                    });
                     let mut sc = SensorCalibration::from_pipeline(&p.calibration());
                     sc.set_mag_fit(&fit);
                     let what = match fit.model {

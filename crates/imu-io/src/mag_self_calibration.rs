@@ -38,17 +38,10 @@ impl MagSelfCalibration {
     pub fn describe(&self) -> String {
         match &self.fit {
             Ok(f) => format!(
-                "magnetometer of '{}': {} from the recording's own motion ({} of {} readings, spread {:.2}; magnitude spread {:.2} % → {:.2} %)",
+                "magnetometer of '{}': {} from the recording's own motion ({})",
                 self.sensor,
-                match f.model {
-                    MagModel::HardAndSoftIron => "hard and soft iron calibrated",
-                    _ => "hard iron calibrated",
-                },
-                f.samples,
-                self.readings,
-                f.spread,
-                100.0 * f.residual_rel_before,
-                100.0 * f.residual_rel
+                fit_model_words(f),
+                fit_summary(f, self.readings)
             ),
             Err(e) => format!(
                 "magnetometer of '{}': used uncalibrated, the recording does not calibrate it ({e}){}",
@@ -57,6 +50,27 @@ impl MagSelfCalibration {
             ),
         }
     }
+}
+
+/// What an accepted fit calibrated: "hard and soft iron calibrated" or "hard iron calibrated".
+pub fn fit_model_words(f: &MagFit) -> &'static str {
+    match f.model {
+        MagModel::HardAndSoftIron => "hard and soft iron calibrated",
+        _ => "hard iron calibrated",
+    }
+}
+
+/// The numbers behind an accepted fit of `readings` readings, for a parenthesis: readings
+/// kept, spread and the field magnitude's relative spread before → after.
+pub fn fit_summary(f: &MagFit, readings: usize) -> String {
+    format!(
+        "{} of {} readings, spread {:.2}; magnitude spread {:.2} % → {:.2} %",
+        f.samples,
+        readings,
+        f.spread,
+        100.0 * f.residual_rel_before,
+        100.0 * f.residual_rel
+    )
 }
 
 /// What to do about a refused magnetometer calibration, as a parenthesis to append to its
@@ -97,6 +111,7 @@ pub fn calibrate_magnetometers(
     first.collect_ticks = false;
     first.mcap_samples = false;
     first.collect_mag = true;
+    first.mag_online = None;
     let mut session = Session::new(first, source.info(), source.csv_layout())?;
     while let Some(ev) = source.next_event(Duration::ZERO)? {
         session.feed(ev)?;

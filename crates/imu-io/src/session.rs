@@ -27,6 +27,12 @@
 //! with [`SessionConfig::hinge_axes`] set before the first sample (angles in every row). The
 //! axes used go to the MCAP as `hinge-axes` metadata records.
 //!
+//! Magnetometers: a file's are calibrated by a first pass over it
+//! ([`crate::mag_self_calibration`]); a live stream's, with [`SessionConfig::mag_online`], from
+//! the motion so far ([`MagOnline`]: the fit is retried until it is accepted, then the
+//! sensor's readings are corrected from the next sample on and its filter's heading restarts
+//! from the corrected field; a note and a `mag-calibration` MCAP metadata record say so).
+//!
 //! Times: samples carry `t_us` on the recording's clock (imu-csv: since the first row; raw:
 //! the master clock, unwrapped; CAN: the receive clock, unwrapped). MCAP log times are that
 //! clock in ns; raw bytes and frames are logged at the time of the latest record they carried.
@@ -34,9 +40,11 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::io::Write;
 
+use imu_core::calib::CalibError;
 use imu_core::calib::hinge::{
     GyroPair, HingeAxisFit, HingeParams, HingeVerdict, estimate_hinge_axes,
 };
+use imu_core::calib::magnetic::{MagCriteria, MagFit, MagModel, fit_trimmed};
 use imu_core::chain::Kind;
 use imu_core::fk::Pose;
 use imu_core::pipeline::{ModulePipeline, PipelineConfig, TimeUnwrapper};
@@ -94,6 +102,92 @@ pub struct SessionConfig {
     /// magnetometer calibration over the whole recording (at most [`MAG_READINGS_MAX`] per
     /// sensor, evenly thinned).
     pub collect_mag: bool,
+    /// Calibrate magnetometers live, from the readings so far (see [`MagOnline`]); `None`: only
+    /// the calibration file's correction applies. What `imu-cli record` and the GUI's live
+    /// sources do; a file's replay calibrates from the whole file first instead.
+    pub mag_online: Option<MagOnline>,
+}
+
+/// Live magnetometer calibration ([`SessionConfig::mag_online`]): every sensor whose
+/// calibration does not correct its magnetometer keeps its clean readings (at most
+/// [`MAG_ONLINE_READINGS_MAX`], evenly thinned) and, once it has `min_s` seconds of them, fits
+/// hard and soft iron ([`imu_core::calib::magnetic::fit_trimmed`], [`MagModel::Auto`],
+/// default criteria, as `imu-cli replay` does over a whole file) every `retry_s` seconds until
+/// the fit is accepted. The fit then corrects the sensor's readings from its next sample on
+/// ([`ModulePipeline::set_mag_calibration`]) and its orientation filter takes the heading
+/// from the corrected field afresh ([`Tracker::restart_mag_reference`]): the heading may jump
+/// once, to the better one. A note goes to [`Session::drain_notes`] (and one per new reason
+/// while the fit is refused), a `mag-calibration` metadata record to the MCAP output, and the
+/// fit to [`Session::mag_online_fits`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagOnline {
+    /// Seconds of a sensor's magnetometer readings before the first attempt.
+    pub min_s: f64,
+    /// Seconds of readings between attempts.
+    pub retry_s: f64,
+    /// When a fit is accepted.
+    pub criteria: MagCriteria,
+    /// An accepted fit is applied only when it takes the relative spread of the field
+    /// magnitude to at most this fraction of the uncorrected readings' (`residual_rel /
+    /// residual_rel_before`): the readings then show a distortion the fit removes. A
+    /// magnetometer that is nearly calibrated already is left as it is, because a fit to the
+    /// part of the sphere covered so far, or to a field disturbed somewhere in it, can be worse
+    /// than no correction (BROAD: see [`MagOnline`]).
+    pub max_residual_ratio: f32,
+}
+
+impl Default for MagOnline {
+    fn default() -> Self {
+        Self {
+            min_s: 10.0,
+            retry_s: 5.0,
+            criteria: MagCriteria::default(),
+            max_residual_ratio: 0.5,
+        }
+    }
+}
+
+/// Most readings [`MagOnline`] keeps per sensor (240 kB), so that an attempt costs a few
+/// milliseconds however long the stream has run.
+pub const MAG_ONLINE_READINGS_MAX: usize = 20_000;
+
+/// A magnetometer calibration [`MagOnline`] made during the stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnlineMagFit {
+    /// Sensor name.
+    pub sensor: String,
+    /// Time of the sample after which the fit applies, s (recording clock).
+    pub t_s: f64,
+    /// Readings the fit was made from.
+    pub readings: usize,
+    /// The fit.
+    pub fit: MagFit,
+}
+
+impl OnlineMagFit {
+    /// One line for a user.
+    pub fn describe(&self) -> String {
+        format!(
+            "magnetometer of '{}': {} at {:.1} s from the motion so far ({}); its heading restarts from the corrected field",
+            self.sensor,
+            crate::mag_self_calibration::fit_model_words(&self.fit),
+            self.t_s,
+            crate::mag_self_calibration::fit_summary(&self.fit, self.readings)
+        )
+    }
+}
+
+/// Per sensor, with [`SessionConfig::mag_online`].
+#[derive(Debug, Clone, Default)]
+struct MagOnlineState {
+    readings: MagReadings,
+    /// Time of the first reading, µs.
+    first_t_us: Option<u64>,
+    next_try_us: u64,
+    /// Calibrated (or the calibration file already corrects it): nothing more to do.
+    done: bool,
+    /// The kind of the last refusal noted (`None` inside: the fit removed too little).
+    last_refusal: Option<Option<std::mem::Discriminant<CalibError>>>,
 }
 
 /// Most magnetometer readings [`SessionConfig::collect_mag`] keeps per sensor (1.2 MB): beyond
@@ -105,6 +199,8 @@ pub const MAG_READINGS_MAX: usize = 100_000;
 #[derive(Debug, Clone, Default)]
 struct MagReadings {
     values: Vec<[f32; 3]>,
+    /// Most values kept (0: [`MAG_READINGS_MAX`]).
+    max: usize,
     /// Keep one reading in `stride`.
     stride: u32,
     /// Readings seen since the last one kept.
@@ -119,7 +215,12 @@ impl MagReadings {
             return;
         }
         self.skipped = 0;
-        if self.values.len() >= MAG_READINGS_MAX {
+        let max = if self.max == 0 {
+            MAG_READINGS_MAX
+        } else {
+            self.max
+        };
+        if self.values.len() >= max {
             let mut k = 0;
             self.values.retain(|_| {
                 k += 1;
@@ -147,6 +248,7 @@ impl Default for SessionConfig {
             hinge_axes: BTreeMap::new(),
             lone_bias_from_filter: false,
             collect_mag: false,
+            mag_online: None,
         }
     }
 }
@@ -542,6 +644,9 @@ pub struct Session {
     axis_estimates: Vec<(String, HingeAxisEstimate)>,
     /// Per sensor, with [`SessionConfig::collect_mag`].
     mag_readings: Vec<MagReadings>,
+    /// Per sensor, with [`SessionConfig::mag_online`].
+    mag_online: Vec<MagOnlineState>,
+    mag_online_fits: Vec<OnlineMagFit>,
     notes: Vec<String>,
 }
 
@@ -619,6 +724,8 @@ impl Session {
             axis_collectors: Vec::new(),
             axis_estimates: Vec::new(),
             mag_readings: Vec::new(),
+            mag_online: Vec::new(),
+            mag_online_fits: Vec::new(),
             notes: Vec::new(),
             cfg,
         };
@@ -1067,6 +1174,108 @@ impl Session {
             .collect()
     }
 
+    /// With [`SessionConfig::mag_online`]: the magnetometer calibrations made so far, in the
+    /// order they were made.
+    pub fn mag_online_fits(&self) -> &[OnlineMagFit] {
+        &self.mag_online_fits
+    }
+
+    /// Corrects sensor `sensor`'s magnetometer with `fit` from its next sample on (only the
+    /// magnetometer part of its calibration changes) and restarts its filter's heading from
+    /// the corrected field ([`Tracker::restart_mag_reference`]). What [`MagOnline`] does with
+    /// an accepted fit, and what a front end does with one made while the stream runs.
+    pub fn apply_mag_fit(&mut self, sensor: usize, fit: &MagFit) {
+        let Some(st) = self.sensors.get_mut(sensor) else {
+            return;
+        };
+        st.pipeline
+            .set_mag_calibration(fit.hard_iron, fit.soft_iron);
+        if let (Some(ti), Some(tr)) = (st.tracker_index, self.tracker.as_mut()) {
+            tr.restart_mag_reference(ti);
+        }
+    }
+
+    /// [`MagOnline`]: keeps `sensor`'s new clean reading and, when due, tries the fit and
+    /// applies an accepted one (from the next sample on).
+    fn mag_online_step(&mut self, sensor: usize, online: MagOnline) -> Result<()> {
+        let clean = &self.sensors[sensor].last_clean;
+        if !clean.mag.iter().all(|v| v.is_finite()) || clean.flags.contains(SampleFlags::STALE) {
+            return Ok(());
+        }
+        let (t_us, mag) = (clean.t_us, clean.mag);
+        if self.mag_online.len() <= sensor {
+            self.mag_online
+                .resize_with(sensor + 1, MagOnlineState::default);
+        }
+        let st = &mut self.mag_online[sensor];
+        if st.done {
+            return Ok(());
+        }
+        if st.first_t_us.is_none() {
+            if self.sensors[sensor].pipeline.calibration().corrects_mag() {
+                // The calibration file's correction stands.
+                st.done = true;
+                return Ok(());
+            }
+            st.first_t_us = Some(t_us);
+            st.next_try_us = t_us.saturating_add((online.min_s.max(0.0) * 1e6) as u64);
+            st.readings.max = MAG_ONLINE_READINGS_MAX;
+        }
+        st.readings.push(mag);
+        if t_us < st.next_try_us {
+            return Ok(());
+        }
+        st.next_try_us = t_us.saturating_add((online.retry_s.max(0.1) * 1e6) as u64);
+        let t_s = t_us as f64 * 1e-6;
+        let name = self.sensors[sensor].name.clone();
+        match fit_trimmed(&st.readings.values, MagModel::Auto, &online.criteria) {
+            // (`!(a <= b)`: a NaN spread is not trusted either.)
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            Ok(fit)
+                if !(fit.residual_rel <= online.max_residual_ratio * fit.residual_rel_before) =>
+            {
+                if st.last_refusal != Some(None) {
+                    st.last_refusal = Some(None);
+                    self.notes.push(format!(
+                        "magnetometer of '{name}': at {t_s:.1} s a fit would take the magnitude spread only from {:.2} % to {:.2} %, too little to trust live; readings used as they are (a replay of the recording calibrates from all of it)",
+                        100.0 * fit.residual_rel_before,
+                        100.0 * fit.residual_rel
+                    ));
+                }
+            }
+            Ok(fit) => {
+                let readings = st.readings.values.len();
+                *st = MagOnlineState {
+                    done: true,
+                    ..MagOnlineState::default()
+                };
+                self.apply_mag_fit(sensor, &fit);
+                let done = OnlineMagFit {
+                    sensor: name,
+                    t_s,
+                    readings,
+                    fit,
+                };
+                self.notes.push(done.describe());
+                if let Some(m) = &mut self.mcap {
+                    m.write_metadata("mag-calibration", mag_metadata(&done))?;
+                }
+                self.mag_online_fits.push(done);
+            }
+            Err(e) => {
+                let kind = Some(std::mem::discriminant(&e));
+                if st.last_refusal != Some(kind) {
+                    st.last_refusal = Some(kind);
+                    self.notes.push(format!(
+                        "magnetometer of '{name}': at {t_s:.1} s not calibrated yet ({e}){}; still collecting",
+                        crate::mag_self_calibration::refusal_hint(&e)
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// After a [`AxisEstimation::CollectOnly`] (or online) pass: estimates every axis-less
     /// hinge that has no axis yet from the pairs collected, by joint name. Verdicts other than
     /// [`HingeVerdict::Reliable`] are returned too (the caller decides and warns).
@@ -1396,6 +1605,9 @@ impl Session {
                 m.write_sample(&st.name, true, t * 1000, &st.last_clean)?;
             }
         }
+        if let Some(online) = self.cfg.mag_online {
+            self.mag_online_step(sensor, online)?;
+        }
         Ok(())
     }
 
@@ -1679,6 +1891,35 @@ impl Session {
 }
 
 /// The MCAP `hinge-axes` metadata record of one estimated hinge.
+fn mag_metadata(done: &OnlineMagFit) -> BTreeMap<String, String> {
+    let v = |a: [f32; 3]| format!("[{}, {}, {}]", a[0], a[1], a[2]);
+    let f = &done.fit;
+    BTreeMap::from([
+        ("sensor".to_string(), done.sensor.clone()),
+        ("model".to_string(), format!("{:?}", f.model)),
+        ("mag_hard_iron".to_string(), v(f.hard_iron)),
+        (
+            "mag_soft_iron".to_string(),
+            format!(
+                "[{}, {}, {}]",
+                v(f.soft_iron[0]),
+                v(f.soft_iron[1]),
+                v(f.soft_iron[2])
+            ),
+        ),
+        ("mag_field_norm".to_string(), f.field_norm.to_string()),
+        ("mag_residual_rel".to_string(), f.residual_rel.to_string()),
+        (
+            "mag_residual_rel_before".to_string(),
+            f.residual_rel_before.to_string(),
+        ),
+        ("spread".to_string(), f.spread.to_string()),
+        ("readings".to_string(), done.readings.to_string()),
+        ("applies_after_s".to_string(), done.t_s.to_string()),
+        ("description".to_string(), done.describe()),
+    ])
+}
+
 fn axes_metadata(name: &str, est: &HingeAxisEstimate) -> BTreeMap<String, String> {
     let v = |a: [f32; 3]| format!("[{}, {}, {}]", a[0], a[1], a[2]);
     BTreeMap::from([

@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, bail};
 use imu_io::chain_toml::parse_chain;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::Session;
+use imu_io::session::{MagOnline, Session};
 use imu_io::sim_source::SimSource;
 use imu_io::sources::{SerialSettings, SerialSource, Source};
 
-use crate::cli::RecordArgs;
+use crate::cli::{MagSelfCalibration, RecordArgs};
 use crate::common::{session_config, stderr_is_terminal};
 
 /// What the simulator tells about its network: the chain TOML and per-module pipelines.
@@ -106,6 +106,9 @@ pub fn run(a: &RecordArgs) -> Result<()> {
             let origin = format!("<chain of scenario {name}>");
             cfg.chain = Some(parse_chain(Path::new(&origin), chain_toml)?);
         }
+    }
+    if a.mag_calibration != MagSelfCalibration::Off {
+        cfg.mag_online = Some(MagOnline::default());
     }
     let mut session = Session::new(cfg, source.info(), None)?;
     session.set_mcap_output(McapSink::create(&a.out, McapOptions::default())?)?;

@@ -10,7 +10,9 @@ use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{AxisEstimation, ErrorTable, HingeAxisEstimate, Session, SessionConfig};
+use imu_io::session::{
+    AxisEstimation, ErrorTable, HingeAxisEstimate, MagOnline, Session, SessionConfig,
+};
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
@@ -175,6 +177,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             }
         }
     }
+    if a.mag_calibration == MagSelfCalibration::Online {
+        cfg.mag_online = Some(MagOnline::default());
+    }
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
     if let Some(out) = &a.out {
         match out_kind(out)? {
@@ -225,6 +230,11 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         b.finish_and_clear();
     }
     result?;
+    if !a.quiet {
+        for note in session.drain_notes() {
+            eprintln!("{note}");
+        }
+    }
     if session.rows() == 0 {
         // One line per distinct reason, naming the sensors it hit.
         let mut why: Vec<(String, Vec<String>)> = Vec::new();
