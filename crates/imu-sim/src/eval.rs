@@ -32,6 +32,7 @@
 use core::fmt;
 
 use imu_core::calib::alignment::{AlignmentAccumulator, DEFAULT_MIN_RATIO};
+use imu_core::calib::magnetic::{MagCriteria, MagFit, MagModel as FitModel, fit_trimmed};
 use imu_core::calib::single_axis::PeakIntegrator;
 use imu_core::pipeline::{
     AccModel, Calibration, GyroModel, MagModel, ModulePipeline, PipelineConfig,
@@ -264,6 +265,74 @@ pub fn calibration_day(
             },
         )
         .collect()
+}
+
+/// Most magnetometer readings [`mag_self_calibration`] keeps per module (as a replay's first
+/// pass, `imu_io::session::MAG_READINGS_MAX`), evenly thinned.
+const MAG_READINGS_MAX: usize = 100_000;
+
+/// What `imu-cli replay` does by default for magnetometers (`--mag-calibration auto`): one pass
+/// over the whole run collects each module's clean magnetometer readings and fits hard and soft
+/// iron to them ([`fit_trimmed`], [`FitModel::Auto`], default criteria); per module, the
+/// accepted fit or `None` (no magnetometer, or refused).
+pub fn mag_self_calibration(
+    scenario: &Scenario,
+    seed: u64,
+    config: &dyn Fn(&ModuleHardware) -> PipelineConfig,
+) -> Result<Vec<Option<MagFit>>, EvalError> {
+    let mut pipes: Vec<ModulePipeline> = scenario
+        .sensors
+        .iter()
+        .map(|s| ModulePipeline::new(config(&s.hardware)))
+        .collect();
+    if scenario
+        .sensors
+        .iter()
+        .all(|s| s.hardware.mag_model().is_none())
+    {
+        return Ok(vec![None; pipes.len()]);
+    }
+    let sim = Simulation::new(
+        scenario,
+        SimOptions {
+            seed,
+            duration_s: None,
+            day: Day::Experiment,
+        },
+    )?;
+    // (values, keep one in `stride`, seen since the last one kept)
+    let mut readings: Vec<(Vec<[f32; 3]>, usize, usize)> = vec![(Vec::new(), 1, 0); pipes.len()];
+    for s in sim {
+        let Ok(clean) = pipes[s.sensor].process_record(&s.record, s.t_master_us) else {
+            continue;
+        };
+        if !clean.mag.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let (values, stride, seen) = &mut readings[s.sensor];
+        *seen += 1;
+        if *seen < *stride {
+            continue;
+        }
+        *seen = 0;
+        if values.len() >= MAG_READINGS_MAX {
+            let mut k = 0;
+            values.retain(|_| {
+                k += 1;
+                k % 2 == 1
+            });
+            *stride *= 2;
+        }
+        values.push(clean.mag);
+    }
+    Ok(readings
+        .iter()
+        .map(|(values, _, _)| {
+            (!values.is_empty())
+                .then(|| fit_trimmed(values, FitModel::Auto, &MagCriteria::default()).ok())
+                .flatten()
+        })
+        .collect())
 }
 
 /// Ends the start-of-run bias calibration of every module that is collecting one (the rest is
@@ -568,6 +637,17 @@ pub fn evaluate_configured(
         None => pipes.iter_mut().for_each(ModulePipeline::start_calibration),
     }
     let corrections = axis_calibration(scenario, seed, method, &config, thesis_bias.as_deref())?;
+    // `best`: magnetometers calibrated from the whole run, as a replay does by default.
+    if method == Method::Best {
+        for (p, fit) in pipes
+            .iter_mut()
+            .zip(mag_self_calibration(scenario, seed, &config)?)
+        {
+            if let Some(f) = fit {
+                p.set_mag_calibration(f.hard_iron, f.soft_iron);
+            }
+        }
+    }
     for group in &scenario.rigid_groups {
         tracker
             .set_rigid_group(group)

@@ -6,13 +6,13 @@
 
 use imu_core::chain::{ChainBuilder, ChainError, ChainSpec, JointDef, JointKind, SegmentDef};
 use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
-use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
 
 use crate::SimError;
 use crate::kinematics::{ChainModel, JointModel, SensorPlacement};
 use crate::sensors::{GyroHardware, ModuleHardware};
-use crate::trajectory::{JointMotion, Profile, WaypointTable};
+use crate::trajectory::{JointMotion, Profile, Sinusoid, WaypointTable};
 
 const DEG: f64 = core::f64::consts::PI / 180.0;
 
@@ -293,6 +293,10 @@ pub const SCENARIOS: &[(&str, &str)] = &[
         "one 9-axis module on a 3-axis gimbal, random smooth motion",
     ),
     (
+        "imu9-tumble",
+        "one 9-axis module with a consumer-grade magnetometer (hard iron ~25 µT, soft iron ~5 %) turned every way on a 3-axis gimbal for 60 s: magnetometer calibration",
+    ),
+    (
         "rest",
         "the two thesis modules lying still for 60 s (calibration and noise)",
     ),
@@ -322,6 +326,7 @@ impl Scenario {
             "chain32" => chain32(&mut rng),
             "human-arm" => human_arm(&mut rng),
             "imu9-random" => imu9_random(&mut rng),
+            "imu9-tumble" => imu9_tumble(&mut rng),
             "rest" => rest(&mut rng),
             _ => {
                 return Err(SimError::UnknownScenario {
@@ -1319,6 +1324,66 @@ fn imu9_random(rng: &mut Xoshiro256PlusPlus) -> Scenario {
             .collect(),
         ..Scenario::own(
             "imu9-random",
+            joints_m,
+            sensors,
+            ["body".to_string()],
+            rest_s,
+            duration_s,
+        )
+    }
+}
+
+/// `imu9-random`'s gimbal turned through (nearly) every orientation for a minute, carrying a
+/// module whose magnetometer is as a consumer part's can be inside a device: hard-iron offsets
+/// of 25 µT per axis (standard deviation; the field is 45 µT) and 5 % soft iron. Uncorrected,
+/// its heading is useless; calibrated from the motion (live after some seconds, or from the
+/// whole recording), it is as good as a clean part's.
+fn imu9_tumble(rng: &mut Xoshiro256PlusPlus) -> Scenario {
+    let rest_s = 3.0;
+    let duration_s = 60.0;
+    let end = duration_s - 2.0;
+    // Slow sweeps of incommensurate periods (random phases) through every heading, ±75° of
+    // pitch and ±150° of roll, as a person turning a device every way would (peak rates 56, 15
+    // and 40 °/s): the readings cover the sphere of field directions within half a minute.
+    let mut sweep = |amp_deg: f64, freq_hz: f64| JointMotion::Sines {
+        parts: vec![Sinusoid {
+            offset_rad: 0.0,
+            amplitude_rad: amp_deg * DEG,
+            freq_hz,
+            phase_rad: rng.random_range(0.0..core::f64::consts::TAU),
+        }],
+        start_s: rest_s,
+        end_s: end,
+        fade_s: 1.0,
+    };
+    let motions = [sweep(180.0, 0.05), sweep(75.0, 0.031), sweep(150.0, 0.043)];
+    let [m_yaw, m_pitch, m_roll] = motions;
+    let joints_m = vec![
+        joint("yaw", [0.0, 0.0, 0.0], Vector3::z(), m_yaw),
+        joint("pitch", [0.0, 0.0, 0.0], Vector3::y(), m_pitch),
+        joint("roll", [0.0, 0.0, 0.0], Vector3::x(), m_roll),
+    ];
+    let mut hardware = nine_axis_hw();
+    hardware.errors.mag_offset_sd_ut = 25.0;
+    hardware.errors.mag_soft_iron_sd = 0.05;
+    let sensors = vec![SimSensor {
+        name: "imu".into(),
+        module_id: 0,
+        placement: SensorPlacement {
+            link: 3,
+            position_m: Vector3::new(0.02, 0.01, 0.03),
+            nominal_mount: UnitQuaternion::identity(),
+            misalignment: UnitQuaternion::identity(),
+        },
+        hardware,
+    }];
+    let labels = ["yaw", "pitch", "roll"];
+    Scenario {
+        quantities: (0..3)
+            .map(|i| euler_from_start(labels[i], 0, ZYX[i]))
+            .collect(),
+        ..Scenario::own(
+            "imu9-tumble",
             joints_m,
             sensors,
             ["body".to_string()],

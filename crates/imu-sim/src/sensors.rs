@@ -12,7 +12,7 @@
 //! Units: specific force m/s², rate rad/s, magnetic field µT, time s, all in the sensor frame.
 
 use imu_core::sensor::{Digital3, Lis331dlh, Lis331dlhRange, Lpr503Output, Lpr503al, SensorKind};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -68,6 +68,10 @@ pub struct ErrorSpec {
     pub mag_noise_ut: f64,
     /// Standard deviation of the magnetometer hard-iron offset per axis, µT.
     pub mag_offset_sd_ut: f64,
+    /// Standard deviation of the magnetometer soft-iron matrix's departure from the identity:
+    /// the measured field is `S·b + offset`, `S` symmetric with diagonal `1 + N(0, sd)` and
+    /// off-diagonal `N(0, sd / 2)` (0: no soft iron, and nothing drawn for it).
+    pub mag_soft_iron_sd: f64,
 }
 
 impl ErrorSpec {
@@ -89,6 +93,7 @@ impl ErrorSpec {
             acc_scale_sd: 0.005,
             mag_noise_ut: 0.3,
             mag_offset_sd_ut: 2.0,
+            mag_soft_iron_sd: 0.0,
         }
     }
 
@@ -109,6 +114,7 @@ impl ErrorSpec {
             acc_scale_sd: 0.0,
             mag_noise_ut: 0.0,
             mag_offset_sd_ut: 0.0,
+            mag_soft_iron_sd: 0.0,
         }
     }
 }
@@ -209,6 +215,8 @@ pub struct ModuleErrors {
     pub acc_scale: Vector3<f64>,
     /// Magnetometer hard-iron offset, µT.
     pub mag_offset_ut: Vector3<f64>,
+    /// Magnetometer soft-iron matrix `S` (symmetric; the identity without soft iron).
+    pub mag_soft_iron: Matrix3<f64>,
     /// Which day is simulated.
     pub day: Day,
     high_pass_state: Option<(Vector3<f64>, Vector3<f64>)>,
@@ -233,6 +241,25 @@ impl ModuleErrors {
             acc_bias_m_s2: normal3(rng, spec.acc_bias_sd_mg * 1e-3 * g),
             acc_scale: normal3(rng, spec.acc_scale_sd).add_scalar(1.0),
             mag_offset_ut: normal3(rng, spec.mag_offset_sd_ut),
+            // Drawn last and only when asked for, so that modules without soft iron draw
+            // exactly what they drew before it existed.
+            mag_soft_iron: if spec.mag_soft_iron_sd > 0.0 {
+                let d = normal3(rng, spec.mag_soft_iron_sd);
+                let o = normal3(rng, 0.5 * spec.mag_soft_iron_sd);
+                Matrix3::new(
+                    1.0 + d[0],
+                    o[0],
+                    o[1],
+                    o[0],
+                    1.0 + d[1],
+                    o[2],
+                    o[1],
+                    o[2],
+                    1.0 + d[2],
+                )
+            } else {
+                Matrix3::identity()
+            },
             day,
             high_pass_state: None,
         }
@@ -302,7 +329,7 @@ impl ModuleErrors {
         spec: &ErrorSpec,
         b_ut: &Vector3<f64>,
     ) -> Vector3<f64> {
-        b_ut + self.mag_offset_ut + normal3(rng, spec.mag_noise_ut)
+        self.mag_soft_iron * b_ut + self.mag_offset_ut + normal3(rng, spec.mag_noise_ut)
     }
 }
 
