@@ -377,7 +377,40 @@ fn live_calibration_leaves_a_calibrated_magnetometer_alone_and_fixes_a_distorted
     assert!(e < 3.0, "{e:.2}°");
 }
 
-/// `record` calibrates live by default and says so; `--mag-calibration off` does not try.
+/// `imu9-tumble` (a consumer-grade magnetometer, 25 µT hard iron and 5 % soft iron, turned every
+/// way): uncorrected its heading is far off; calibrated live it is as good, from half a minute
+/// on, as calibrated from the whole recording. Measured when written (seed 1), 9D total RMSE
+/// from 30 s: uncorrected 10.1°, live 0.71° (hard iron at 10 s, refined to hard and soft iron
+/// at 20 and 25 s), whole file 0.72°.
+#[test]
+fn live_calibration_of_a_consumer_magnetometer_matches_the_whole_file_fit() {
+    let dir = tmp("mag-online-tumble");
+    let rec = dir.join("tumble.csv");
+    simulate("imu9-tumble", 60.0, &rec);
+    let input = real_common::Table::read(&rec);
+    let (online, err) = replay_online(&rec, &dir.join("online.csv"));
+    let at_s = online_fit_at_s(&err);
+    assert!(at_s <= 20.0, "calibrated at {at_s} s:\n{err}");
+    assert!(
+        err.contains("calibration refined at") && err.contains("hard and soft iron"),
+        "{err}"
+    );
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        replay_to(&rec, &out, extra);
+        total_deg_from(&input, &real_common::Table::read(&out), 30.0)
+    };
+    let (e_off, e_file) = (run("off.csv", OFF), run("auto.csv", &[]));
+    let e_live = total_deg_from(&input, &online, 30.0);
+    eprintln!(
+        "imu9-tumble: 9D total RMSE from 30 s: uncorrected {e_off:.2}°, live {e_live:.2}°, whole file {e_file:.2}°"
+    );
+    assert!(e_off > 5.0, "{e_off:.2}°");
+    assert!(e_live < e_file + 0.5, "{e_live:.2}° vs {e_file:.2}°");
+}
+
+/// `record` calibrates live by default, says so and logs the fits to the MCAP;
+/// `--mag-calibration off` does not try.
 #[test]
 fn record_calibrates_magnetometers_live_unless_told_not_to() {
     let dir = tmp("mag-online-record");
@@ -386,10 +419,8 @@ fn record_calibrates_magnetometers_live_unless_told_not_to() {
         let mut a: Vec<String> = [
             "record",
             "--sim",
-            "imu9-random",
+            "imu9-tumble",
             "--fast",
-            "--duration",
-            "20",
             "--out",
             out.to_str().unwrap(),
         ]
@@ -398,12 +429,16 @@ fn record_calibrates_magnetometers_live_unless_told_not_to() {
         a.extend(extra.iter().map(|s| s.to_string()));
         a
     };
-    // The simulated gimbal turns too little within 20 s for a fit: the note says why.
     let (_, err) = ok_output(&args(&[]));
     assert!(
-        err.contains("magnetometer of 'imu': at 1") && err.contains("still collecting"),
+        err.contains("magnetometer of 'imu': hard") && err.contains("from the motion so far"),
         "{err}"
     );
+    if let Some(report) = real_common::validate_mcap(&out, false) {
+        let names = report["metadata"].as_array().unwrap();
+        let fits = names.iter().filter(|n| *n == "mag-calibration").count();
+        assert!(fits >= 2, "a fit and its refinement: {names:?}");
+    }
     let (_, err) = ok_output(&args(&["--mag-calibration", "off"]));
     assert!(!err.contains("magnetometer of"), "{err}");
 }

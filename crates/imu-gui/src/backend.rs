@@ -509,6 +509,12 @@ pub trait Feed: Send {
         Vec::new()
     }
 
+    /// Whether [`active_calibration`](Self::active_calibration) changed by itself since the
+    /// last call (e.g. a magnetometer the session calibrated live); clears the mark.
+    fn take_active_calibration_changed(&mut self) -> bool {
+        false
+    }
+
     /// Abandons the running calibration.
     fn calibration_cancel(&mut self);
 }
@@ -922,6 +928,9 @@ impl Worker {
         });
         let collected = feed.calibration_collected_s();
         let seek_done = was_seeking && !feed.seeking();
+        if feed.take_active_calibration_changed() {
+            self.emit_active_calibration();
+        }
         if seek_done {
             // The seek arrived: show the new position at once (a paused stream idles next).
             self.flush();

@@ -364,6 +364,8 @@ pub struct ImuIoFeed {
     refusals_reported: std::collections::BTreeSet<String>,
     /// Live magnetometer calibrations of this session already taken into `live_cal`.
     online_fits_seen: usize,
+    /// `bias_lines` changed since the UI was last told.
+    active_changed: bool,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -407,6 +409,7 @@ impl ImuIoFeed {
             duration_scan,
             refusals_reported: std::collections::BTreeSet::new(),
             online_fits_seen: 0,
+            active_changed: false,
             // The recording's magnetometer calibration is kept like one made in the app, so a
             // backward seek re-opens without another pass over the file.
             live_cal: CalibrationFile {
@@ -435,6 +438,7 @@ impl ImuIoFeed {
         }
         let new: Vec<_> = fits[self.online_fits_seen..].to_vec();
         self.online_fits_seen = fits.len();
+        self.active_changed = true;
         for f in new {
             // Only the magnetometer part: the bias keeps being learnt as it was.
             self.live_cal
@@ -1104,6 +1108,10 @@ impl Feed for ImuIoFeed {
             Err(e) => lines.push(format!("could not save {}: {e}", path.display())),
         }
         Ok(lines)
+    }
+
+    fn take_active_calibration_changed(&mut self) -> bool {
+        std::mem::take(&mut self.active_changed)
     }
 
     fn active_calibration(&self) -> Vec<String> {

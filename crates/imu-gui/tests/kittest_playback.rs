@@ -189,6 +189,51 @@ fn magnetometer_calibration_is_guided_applied_and_saved() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A live source calibrates its magnetometers from the motion so far, as `imu-cli record` does
+/// (`imu9-tumble`: a consumer-grade magnetometer turned every way; hard iron within 10–20 s,
+/// refined after): the fit is listed with the active calibrations and, like one made in the
+/// app, kept when a backward seek re-opens the simulator.
+#[test]
+fn live_source_calibrates_its_magnetometer_from_the_motion_so_far() {
+    let mut h = harness();
+    connect_sim(&mut h, "imu9-tumble", 1);
+    h.state_mut().set_speed(imu_gui::Speed::Max);
+    let live = |a: &imu_gui::GuiApp| {
+        a.calibration
+            .active
+            .iter()
+            .any(|l| l.contains("magnetometer of 'imu'") && l.contains("from the motion so far"))
+    };
+    step_until(
+        &mut h,
+        120.0,
+        "the live magnetometer calibration",
+        true,
+        live,
+    );
+    println!("{}", h.state().calibration.active.join("\n"));
+    step_until(&mut h, 120.0, "the end of the stream", true, |a| a.ended);
+    h.step();
+    // Seek back to 2 s: the simulator starts over, before any live fit could be made.
+    h.state_mut().send_seek(2.0);
+    step_until(&mut h, 60.0, "data after the seek", true, |a| {
+        a.store
+            .modules
+            .iter()
+            .any(|r| r.iter().next().is_some_and(|f| f.t_s >= 2.0 && f.t_s < 5.0))
+    });
+    for _ in 0..20 {
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        live(h.state()),
+        "kept across the seek: {:?}",
+        h.state().calibration.active
+    );
+    disconnect(&mut h);
+}
+
 /// Live axis calibration test: collection starts just before j5 starts to turn (6.6 s), so the
 /// residual gyro bias integrates over little more than the move ...
 const MOVE_START_S: f64 = 6.4;

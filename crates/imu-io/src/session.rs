@@ -110,15 +110,23 @@ pub struct SessionConfig {
 
 /// Live magnetometer calibration ([`SessionConfig::mag_online`]): every sensor whose
 /// calibration does not correct its magnetometer keeps its clean readings (at most
-/// [`MAG_ONLINE_READINGS_MAX`], evenly thinned) and, once it has `min_s` seconds of them, fits
-/// hard and soft iron ([`imu_core::calib::magnetic::fit_trimmed`], [`MagModel::Auto`],
-/// default criteria, as `imu-cli replay` does over a whole file) every `retry_s` seconds until
-/// the fit is accepted. The fit then corrects the sensor's readings from its next sample on
+/// [`MAG_ONLINE_READINGS_MAX`], evenly thinned; as they came from the sensor) and, once it has
+/// `min_s` seconds of them, fits hard and soft iron every `retry_s` seconds
+/// ([`imu_core::calib::magnetic::fit_trimmed`], [`MagModel::Auto`], `criteria`, as
+/// `imu-cli replay` does over a whole file). A fit is used only when it also at least halves the
+/// relative spread of the field magnitude (`max_residual_ratio`): BROAD's calibrated
+/// magnetometers gave fits the criteria accept and that still made the heading worse (9D
+/// total RMSE on trials 01 / 06 / 21 / 24 / 28: 2.04 / 3.20 / 3.46 / 1.42 / 4.63° against
+/// 1.82 / 3.99 / 4.06 / 1.56 / 2.08° uncorrected), so those are left alone. The first fit used
+/// corrects the sensor's readings from its next sample on
 /// ([`ModulePipeline::set_mag_calibration`]) and its orientation filter takes the heading
-/// from the corrected field afresh ([`Tracker::restart_mag_reference`]): the heading may jump
-/// once, to the better one. A note goes to [`Session::drain_notes`] (and one per new reason
-/// while the fit is refused), a `mag-calibration` metadata record to the MCAP output, and the
-/// fit to [`Session::mag_online_fits`].
+/// from the corrected field afresh ([`Tracker::restart_mag_reference`]): the heading jumps
+/// once, to the better one. Later fits replace it when they fit the ellipsoid where it fitted
+/// the sphere, or when the readings' spread has grown by 0.05 (without a restart: the field
+/// moves a little), until an ellipsoid fit to a spread of 0.6 (most of the sphere) ends the
+/// calibration. Each fit used goes to [`Session::drain_notes`], to the MCAP output as a
+/// `mag-calibration` metadata record, and to [`Session::mag_online_fits`]; until the first,
+/// one note per new reason the fit is refused.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MagOnline {
     /// Seconds of a sensor's magnetometer readings before the first attempt.
@@ -162,18 +170,30 @@ pub struct OnlineMagFit {
     pub readings: usize,
     /// The fit.
     pub fit: MagFit,
+    /// It replaced an earlier live fit (readings covering more of the sphere).
+    pub refinement: bool,
 }
 
 impl OnlineMagFit {
     /// One line for a user.
     pub fn describe(&self) -> String {
-        format!(
-            "magnetometer of '{}': {} at {:.1} s from the motion so far ({}); its heading restarts from the corrected field",
-            self.sensor,
-            crate::mag_self_calibration::fit_model_words(&self.fit),
-            self.t_s,
-            crate::mag_self_calibration::fit_summary(&self.fit, self.readings)
-        )
+        if self.refinement {
+            format!(
+                "magnetometer of '{}': calibration refined at {:.1} s, {} from the motion so far ({})",
+                self.sensor,
+                self.t_s,
+                crate::mag_self_calibration::fit_model_words(&self.fit),
+                crate::mag_self_calibration::fit_summary(&self.fit, self.readings)
+            )
+        } else {
+            format!(
+                "magnetometer of '{}': {} at {:.1} s from the motion so far ({}); its heading restarts from the corrected field",
+                self.sensor,
+                crate::mag_self_calibration::fit_model_words(&self.fit),
+                self.t_s,
+                crate::mag_self_calibration::fit_summary(&self.fit, self.readings)
+            )
+        }
     }
 }
 
@@ -188,6 +208,27 @@ struct MagOnlineState {
     done: bool,
     /// The kind of the last refusal noted (`None` inside: the fit removed too little).
     last_refusal: Option<Option<std::mem::Discriminant<CalibError>>>,
+    /// The live fit in use and the inverse of its soft-iron matrix.
+    current: Option<(MagFit, [[f32; 3]; 3])>,
+}
+
+/// A refit replaces the live fit in use when it fits the ellipsoid where that one fitted only
+/// the sphere, or when the readings' spread has grown by this much.
+const MAG_ONLINE_SPREAD_STEP: f32 = 0.05;
+
+/// A live ellipsoid fit to readings of this spread (most of the sphere) is final.
+const MAG_ONLINE_COMPLETE_SPREAD: f32 = 0.6;
+
+fn mat3_vec(m: &[[f32; 3]; 3], v: [f32; 3]) -> [f32; 3] {
+    core::array::from_fn(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
+}
+
+/// The inverse of `m`, if it has a finite one.
+fn mat3_inverse(m: &[[f32; 3]; 3]) -> Option<[[f32; 3]; 3]> {
+    let a = nalgebra::Matrix3::from_fn(|r, c| f64::from(m[r][c]));
+    let inv = a.try_inverse()?;
+    let out: [[f32; 3]; 3] = core::array::from_fn(|r| core::array::from_fn(|c| inv[(r, c)] as f32));
+    out.iter().flatten().all(|v| v.is_finite()).then_some(out)
 }
 
 /// Most magnetometer readings [`SessionConfig::collect_mag`] keeps per sensor (1.2 MB): beyond
@@ -1182,9 +1223,20 @@ impl Session {
 
     /// Corrects sensor `sensor`'s magnetometer with `fit` from its next sample on (only the
     /// magnetometer part of its calibration changes) and restarts its filter's heading from
-    /// the corrected field ([`Tracker::restart_mag_reference`]). What [`MagOnline`] does with
-    /// an accepted fit, and what a front end does with one made while the stream runs.
+    /// the corrected field ([`Tracker::restart_mag_reference`]), for a fit a front end made
+    /// while the stream runs (e.g. a guided calibration). [`MagOnline`] then leaves the sensor
+    /// alone: the front end's fit stands.
     pub fn apply_mag_fit(&mut self, sensor: usize, fit: &MagFit) {
+        if let Some(online) = self.mag_online.get_mut(sensor) {
+            *online = MagOnlineState {
+                done: true,
+                ..MagOnlineState::default()
+            };
+        } else if self.cfg.mag_online.is_some() && sensor < self.sensors.len() {
+            self.mag_online
+                .resize_with(sensor + 1, MagOnlineState::default);
+            self.mag_online[sensor].done = true;
+        }
         let Some(st) = self.sensors.get_mut(sensor) else {
             return;
         };
@@ -1195,8 +1247,9 @@ impl Session {
         }
     }
 
-    /// [`MagOnline`]: keeps `sensor`'s new clean reading and, when due, tries the fit and
-    /// applies an accepted one (from the next sample on).
+    /// [`MagOnline`]: keeps `sensor`'s new clean reading (as it came from the sensor, before a
+    /// live correction) and, when due, tries the fit; applies the first accepted one and the
+    /// refinements after it.
     fn mag_online_step(&mut self, sensor: usize, online: MagOnline) -> Result<()> {
         let clean = &self.sensors[sensor].last_clean;
         if !clean.mag.iter().all(|v| v.is_finite()) || clean.flags.contains(SampleFlags::STALE) {
@@ -1221,20 +1274,29 @@ impl Session {
             st.next_try_us = t_us.saturating_add((online.min_s.max(0.0) * 1e6) as u64);
             st.readings.max = MAG_ONLINE_READINGS_MAX;
         }
-        st.readings.push(mag);
+        // Once a live fit corrects the readings, undo it: every fit is to the sensor's own.
+        let raw = match &st.current {
+            Some((fit, w_inv)) => {
+                let r = mat3_vec(w_inv, mag);
+                core::array::from_fn(|i| r[i] + fit.hard_iron[i])
+            }
+            None => mag,
+        };
+        st.readings.push(raw);
         if t_us < st.next_try_us {
             return Ok(());
         }
         st.next_try_us = t_us.saturating_add((online.retry_s.max(0.1) * 1e6) as u64);
         let t_s = t_us as f64 * 1e-6;
         let name = self.sensors[sensor].name.clone();
+        let calibrated = st.current.is_some();
         match fit_trimmed(&st.readings.values, MagModel::Auto, &online.criteria) {
             // (`!(a <= b)`: a NaN spread is not trusted either.)
             #[allow(clippy::neg_cmp_op_on_partial_ord)]
             Ok(fit)
                 if !(fit.residual_rel <= online.max_residual_ratio * fit.residual_rel_before) =>
             {
-                if st.last_refusal != Some(None) {
+                if !calibrated && st.last_refusal != Some(None) {
                     st.last_refusal = Some(None);
                     self.notes.push(format!(
                         "magnetometer of '{name}': at {t_s:.1} s a fit would take the magnitude spread only from {:.2} % to {:.2} %, too little to trust live; readings used as they are (a replay of the recording calibrates from all of it)",
@@ -1244,17 +1306,47 @@ impl Session {
                 }
             }
             Ok(fit) => {
-                let readings = st.readings.values.len();
-                *st = MagOnlineState {
-                    done: true,
-                    ..MagOnlineState::default()
+                let better = match &st.current {
+                    None => true,
+                    Some((cur, _)) => {
+                        (fit.model == MagModel::HardAndSoftIron
+                            && cur.model != MagModel::HardAndSoftIron)
+                            || (fit.model == cur.model
+                                && fit.spread >= cur.spread + MAG_ONLINE_SPREAD_STEP)
+                    }
                 };
-                self.apply_mag_fit(sensor, &fit);
+                let Some(w_inv) = mat3_inverse(&fit.soft_iron).filter(|_| better) else {
+                    return Ok(());
+                };
+                let readings = st.readings.values.len();
+                st.current = Some((fit, w_inv));
+                let complete = fit.model == MagModel::HardAndSoftIron
+                    && fit.spread >= MAG_ONLINE_COMPLETE_SPREAD;
+                if complete {
+                    *st = MagOnlineState {
+                        done: true,
+                        ..MagOnlineState::default()
+                    };
+                }
+                // The first fit turns the field the filter knows into another one: its
+                // heading restarts from the corrected field. A refinement moves it a little,
+                // which the filter follows by itself.
+                self.sensors[sensor]
+                    .pipeline
+                    .set_mag_calibration(fit.hard_iron, fit.soft_iron);
+                if !calibrated {
+                    if let (Some(ti), Some(tr)) =
+                        (self.sensors[sensor].tracker_index, self.tracker.as_mut())
+                    {
+                        tr.restart_mag_reference(ti);
+                    }
+                }
                 let done = OnlineMagFit {
                     sensor: name,
                     t_s,
                     readings,
                     fit,
+                    refinement: calibrated,
                 };
                 self.notes.push(done.describe());
                 if let Some(m) = &mut self.mcap {
@@ -1264,7 +1356,7 @@ impl Session {
             }
             Err(e) => {
                 let kind = Some(std::mem::discriminant(&e));
-                if st.last_refusal != Some(kind) {
+                if !calibrated && st.last_refusal != Some(kind) {
                     st.last_refusal = Some(kind);
                     self.notes.push(format!(
                         "magnetometer of '{name}': at {t_s:.1} s not calibrated yet ({e}){}; still collecting",
@@ -1915,6 +2007,7 @@ fn mag_metadata(done: &OnlineMagFit) -> BTreeMap<String, String> {
         ),
         ("spread".to_string(), f.spread.to_string()),
         ("readings".to_string(), done.readings.to_string()),
+        ("refinement".to_string(), done.refinement.to_string()),
         ("applies_after_s".to_string(), done.t_s.to_string()),
         ("description".to_string(), done.describe()),
     ])
