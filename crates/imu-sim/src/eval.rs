@@ -267,6 +267,18 @@ pub fn calibration_day(
         .collect()
 }
 
+/// The whole run of `scenario` on the experiment day.
+fn experiment_run(scenario: &Scenario, seed: u64) -> Result<Simulation, EvalError> {
+    Ok(Simulation::new(
+        scenario,
+        SimOptions {
+            seed,
+            duration_s: None,
+            day: Day::Experiment,
+        },
+    )?)
+}
+
 /// Most magnetometer readings [`mag_self_calibration`] keeps per module (as a replay's first
 /// pass, `imu_io::session::MAG_READINGS_MAX`), evenly thinned.
 const MAG_READINGS_MAX: usize = 100_000;
@@ -292,14 +304,7 @@ pub fn mag_self_calibration(
     {
         return Ok(vec![None; pipes.len()]);
     }
-    let sim = Simulation::new(
-        scenario,
-        SimOptions {
-            seed,
-            duration_s: None,
-            day: Day::Experiment,
-        },
-    )?;
+    let sim = experiment_run(scenario, seed)?;
     // (values, keep one in `stride`, seen since the last one kept)
     let mut readings: Vec<(Vec<[f32; 3]>, usize, usize)> = vec![(Vec::new(), 1, 0); pipes.len()];
     for s in sim {
@@ -697,14 +702,7 @@ pub fn evaluate_configured(
         })
         .collect();
 
-    let sim = Simulation::new(
-        scenario,
-        SimOptions {
-            seed,
-            duration_s: None,
-            day: Day::Experiment,
-        },
-    )?;
+    let sim = experiment_run(scenario, seed)?;
     let t0_us = u64::from(scenario.timing.master_start_us);
     let start_s = (scenario.rest_s - 0.5).max(0.0);
     let mut calibrating = method == Method::Best;

@@ -1282,6 +1282,42 @@ fn human_arm(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     }
 }
 
+/// One module (`imu`) on the end of a yaw–pitch–roll gimbal (`joints_m`), scored by its Z-Y-X
+/// Euler angles from the start.
+fn gimbal_scenario(
+    name: &str,
+    joints_m: Vec<JointModel>,
+    hardware: ModuleHardware,
+    rest_s: f64,
+    duration_s: f64,
+) -> Scenario {
+    let sensors = vec![SimSensor {
+        name: "imu".into(),
+        module_id: 0,
+        placement: SensorPlacement {
+            link: 3,
+            position_m: Vector3::new(0.02, 0.01, 0.03),
+            nominal_mount: UnitQuaternion::identity(),
+            misalignment: UnitQuaternion::identity(),
+        },
+        hardware,
+    }];
+    let labels = ["yaw", "pitch", "roll"];
+    Scenario {
+        quantities: (0..3)
+            .map(|i| euler_from_start(labels[i], 0, ZYX[i]))
+            .collect(),
+        ..Scenario::own(
+            name,
+            joints_m,
+            sensors,
+            ["body".to_string()],
+            rest_s,
+            duration_s,
+        )
+    }
+}
+
 fn imu9_random(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     let rest_s = 3.0;
     let duration_s = 33.0;
@@ -1306,31 +1342,7 @@ fn imu9_random(rng: &mut Xoshiro256PlusPlus) -> Scenario {
             random(rng, 80.0, 120.0, rest_s, end),
         ),
     ];
-    let sensors = vec![SimSensor {
-        name: "imu".into(),
-        module_id: 0,
-        placement: SensorPlacement {
-            link: 3,
-            position_m: Vector3::new(0.02, 0.01, 0.03),
-            nominal_mount: UnitQuaternion::identity(),
-            misalignment: UnitQuaternion::identity(),
-        },
-        hardware: nine_axis_hw(),
-    }];
-    let labels = ["yaw", "pitch", "roll"];
-    Scenario {
-        quantities: (0..3)
-            .map(|i| euler_from_start(labels[i], 0, ZYX[i]))
-            .collect(),
-        ..Scenario::own(
-            "imu9-random",
-            joints_m,
-            sensors,
-            ["body".to_string()],
-            rest_s,
-            duration_s,
-        )
-    }
+    gimbal_scenario("imu9-random", joints_m, nine_axis_hw(), rest_s, duration_s)
 }
 
 /// `imu9-random`'s gimbal turned through (nearly) every orientation for a minute, carrying a
@@ -1366,31 +1378,7 @@ fn imu9_tumble(rng: &mut Xoshiro256PlusPlus) -> Scenario {
     let mut hardware = nine_axis_hw();
     hardware.errors.mag_offset_sd_ut = 25.0;
     hardware.errors.mag_soft_iron_sd = 0.05;
-    let sensors = vec![SimSensor {
-        name: "imu".into(),
-        module_id: 0,
-        placement: SensorPlacement {
-            link: 3,
-            position_m: Vector3::new(0.02, 0.01, 0.03),
-            nominal_mount: UnitQuaternion::identity(),
-            misalignment: UnitQuaternion::identity(),
-        },
-        hardware,
-    }];
-    let labels = ["yaw", "pitch", "roll"];
-    Scenario {
-        quantities: (0..3)
-            .map(|i| euler_from_start(labels[i], 0, ZYX[i]))
-            .collect(),
-        ..Scenario::own(
-            "imu9-tumble",
-            joints_m,
-            sensors,
-            ["body".to_string()],
-            rest_s,
-            duration_s,
-        )
-    }
+    gimbal_scenario("imu9-tumble", joints_m, hardware, rest_s, duration_s)
 }
 
 fn rest(rng: &mut Xoshiro256PlusPlus) -> Scenario {
