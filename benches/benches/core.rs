@@ -9,6 +9,10 @@
 //!   `core/chain_step/thesis_N_links` (`TrackerConfig::thesis()`): H3's Tracker on an N-segment
 //!   hinge chain; one step = all N sensors updated, then all N − 1 joint angles read; ns per step.
 //!
+//! - `core/mag_fit/trimmed_20000`: one magnetometer fit (`calib::magnetic::fit_trimmed`, auto
+//!   model) over 20 000 readings, what a live calibration attempt costs per sensor at
+//!   `imu_io::session::MAG_ONLINE_READINGS_MAX`; time per fit.
+//!
 //! Data: `imu_benches::moving_samples` (1 kHz, motion + noise + spikes), generated before timing.
 
 use std::hint::black_box;
@@ -340,5 +344,47 @@ fn chain_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, pipeline, filters, orientation, joint, chain_step);
+fn mag_fit(c: &mut Criterion) {
+    use imu_core::calib::magnetic::{MagCriteria, MagModel, fit_trimmed};
+    // A field of 45 µT seen from directions spread over the sphere (a golden-angle spiral),
+    // through 20 µT / −15 µT / 10 µT of hard iron and a few per cent of soft iron, with noise.
+    const READINGS: usize = 20_000;
+    let mut noise = 0x2545_f491_u32;
+    let mut next = move || {
+        noise ^= noise << 13;
+        noise ^= noise >> 17;
+        noise ^= noise << 5;
+        (noise as f32 / u32::MAX as f32 - 0.5) * 0.6
+    };
+    let readings: Vec<[f32; 3]> = (0..READINGS)
+        .map(|k| {
+            let z = 1.0 - 2.0 * (k as f32 + 0.5) / READINGS as f32;
+            let r = (1.0 - z * z).sqrt();
+            let phi = k as f32 * 2.399_963;
+            let d = [r * phi.cos(), r * phi.sin(), z];
+            [
+                45.0 * (1.05 * d[0] + 0.02 * d[1]) + 20.0 + next(),
+                45.0 * (0.02 * d[0] + 0.96 * d[1]) - 15.0 + next(),
+                45.0 * d[2] + 10.0 + next(),
+            ]
+        })
+        .collect();
+    let criteria = MagCriteria::default();
+    assert!(fit_trimmed(&readings, MagModel::Auto, &criteria).is_ok());
+    let mut g = c.benchmark_group("core/mag_fit");
+    g.bench_function("trimmed_20000", |b| {
+        b.iter(|| black_box(fit_trimmed(black_box(&readings), MagModel::Auto, &criteria)))
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    pipeline,
+    filters,
+    orientation,
+    joint,
+    chain_step,
+    mag_fit
+);
 criterion_main!(benches);

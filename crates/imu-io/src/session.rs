@@ -111,7 +111,8 @@ pub struct SessionConfig {
 /// Live magnetometer calibration ([`SessionConfig::mag_online`]): every sensor whose
 /// calibration does not correct its magnetometer keeps its clean readings (at most
 /// [`MAG_ONLINE_READINGS_MAX`], evenly thinned; as they came from the sensor) and, once it has
-/// `min_s` seconds of them, fits hard and soft iron every `retry_s` seconds
+/// `min_s` seconds of them, fits hard and soft iron every `retry_s` seconds (the sensors'
+/// attempts spread over that interval, so that no one sample pays for all of them)
 /// ([`imu_core::calib::magnetic::fit_trimmed`], [`MagModel::Auto`], `criteria`, as
 /// `imu-cli replay` does over a whole file). A fit is used only when it also at least halves the
 /// relative spread of the field magnitude (`max_residual_ratio`): BROAD's calibrated
@@ -1271,7 +1272,12 @@ impl Session {
                 return Ok(());
             }
             st.first_t_us = Some(t_us);
-            st.next_try_us = t_us.saturating_add((online.min_s.max(0.0) * 1e6) as u64);
+            // Sensors sampled together would all fit in the same tick (a few ms each at the
+            // reading cap: `core/mag_fit` in BENCHMARKS.md), stalling a live stream; their
+            // attempts are spread over the retry interval instead.
+            let stagger_s = online.retry_s.max(0.1) * (sensor % 32) as f64 / 32.0;
+            st.next_try_us =
+                t_us.saturating_add(((online.min_s.max(0.0) + stagger_s) * 1e6) as u64);
             st.readings.max = MAG_ONLINE_READINGS_MAX;
         }
         // Once a live fit corrects the readings, undo it: every fit is to the sensor's own.
