@@ -434,6 +434,24 @@ fn record_calibrates_magnetometers_live_unless_told_not_to() {
         err.contains("magnetometer of 'imu': hard") && err.contains("from the motion so far"),
         "{err}"
     );
+    // The recording holds the raw data as received: replaying it the live way makes the same
+    // fits at the same times.
+    let fits = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.contains("from the motion so far"))
+            .map(|l| l.trim_start_matches("\r\x1b[K").to_string())
+            .collect()
+    };
+    let (_, replayed) = ok_output(&[
+        "replay",
+        out.to_str().unwrap(),
+        "--mag-calibration",
+        "online",
+        "--out",
+        dir.join("again.csv").to_str().unwrap(),
+    ]);
+    assert!(fits(&err).len() >= 2, "{err}");
+    assert_eq!(fits(&err), fits(&replayed));
     if let Some(report) = real_common::validate_mcap(&out, false) {
         let names = report["metadata"].as_array().unwrap();
         let fits = names.iter().filter(|n| *n == "mag-calibration").count();

@@ -2014,7 +2014,7 @@ fn mag_metadata(done: &OnlineMagFit) -> BTreeMap<String, String> {
         ("spread".to_string(), f.spread.to_string()),
         ("readings".to_string(), done.readings.to_string()),
         ("refinement".to_string(), done.refinement.to_string()),
-        ("applies_after_s".to_string(), done.t_s.to_string()),
+        ("applies_after_s".to_string(), format!("{:.6}", done.t_s)),
         ("description".to_string(), done.describe()),
     ])
 }
