@@ -1273,8 +1273,8 @@ impl Session {
             }
             st.first_t_us = Some(t_us);
             // Sensors sampled together would all fit in the same tick (a few ms each at the
-            // reading cap: `core/mag_fit` in BENCHMARKS.md), stalling a live stream; their
-            // attempts are spread over the retry interval instead.
+            // reading cap: criterion `core/mag_fit/trimmed_20000`), stalling a live stream;
+            // their attempts are spread over the retry interval instead.
             let stagger_s = online.retry_s.max(0.1) * (sensor % 32) as f64 / 32.0;
             st.next_try_us =
                 t_us.saturating_add(((online.min_s.max(0.0) + stagger_s) * 1e6) as u64);
