@@ -31,7 +31,8 @@
 //! ([`crate::mag_self_calibration`]); a live stream's, with [`SessionConfig::mag_online`], from
 //! the motion so far ([`MagOnline`]: the fit is retried until it is accepted, then the
 //! sensor's readings are corrected from the next sample on and its filter's heading restarts
-//! from the corrected field; a note and a `mag-calibration` MCAP metadata record say so).
+//! from the corrected field, and later fits refine it as the readings cover more of the
+//! sphere; a note and a `mag-calibration` MCAP metadata record say so each time).
 //!
 //! Times: samples carry `t_us` on the recording's clock (imu-csv: since the first row; raw:
 //! the master clock, unwrapped; CAN: the receive clock, unwrapped). MCAP log times are that
@@ -1238,12 +1239,18 @@ impl Session {
                 .resize_with(sensor + 1, MagOnlineState::default);
             self.mag_online[sensor].done = true;
         }
+        self.set_sensor_mag(sensor, fit, true);
+    }
+
+    /// `sensor`'s magnetometer corrected by `fit` from its next sample on; with `restart`, its
+    /// filter's heading restarts from the corrected field.
+    fn set_sensor_mag(&mut self, sensor: usize, fit: &MagFit, restart: bool) {
         let Some(st) = self.sensors.get_mut(sensor) else {
             return;
         };
         st.pipeline
             .set_mag_calibration(fit.hard_iron, fit.soft_iron);
-        if let (Some(ti), Some(tr)) = (st.tracker_index, self.tracker.as_mut()) {
+        if let (true, Some(ti), Some(tr)) = (restart, st.tracker_index, self.tracker.as_mut()) {
             tr.restart_mag_reference(ti);
         }
     }
@@ -1337,16 +1344,7 @@ impl Session {
                 // The first fit turns the field the filter knows into another one: its
                 // heading restarts from the corrected field. A refinement moves it a little,
                 // which the filter follows by itself.
-                self.sensors[sensor]
-                    .pipeline
-                    .set_mag_calibration(fit.hard_iron, fit.soft_iron);
-                if !calibrated {
-                    if let (Some(ti), Some(tr)) =
-                        (self.sensors[sensor].tracker_index, self.tracker.as_mut())
-                    {
-                        tr.restart_mag_reference(ti);
-                    }
-                }
+                self.set_sensor_mag(sensor, &fit, !calibrated);
                 let done = OnlineMagFit {
                     sensor: name,
                     t_s,
