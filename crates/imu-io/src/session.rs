@@ -203,8 +203,8 @@ impl OnlineMagFit {
 #[derive(Debug, Clone, Default)]
 struct MagOnlineState {
     readings: MagReadings,
-    /// Time of the first reading, µs.
-    first_t_us: Option<u64>,
+    /// Readings are being collected (the first one set the first attempt's time).
+    started: bool,
     next_try_us: u64,
     /// Calibrated (or the calibration file already corrects it): nothing more to do.
     done: bool,
@@ -1272,13 +1272,13 @@ impl Session {
         if st.done {
             return Ok(());
         }
-        if st.first_t_us.is_none() {
+        if !st.started {
             if self.sensors[sensor].pipeline.calibration().corrects_mag() {
                 // The calibration file's correction stands.
                 st.done = true;
                 return Ok(());
             }
-            st.first_t_us = Some(t_us);
+            st.started = true;
             // Sensors sampled together would all fit in the same tick (a few ms each at the
             // reading cap: criterion `core/mag_fit/trimmed_20000`), stalling a live stream;
             // their attempts are spread over the retry interval instead.

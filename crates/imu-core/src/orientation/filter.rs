@@ -297,7 +297,14 @@ struct OriState {
     blk_dt_s: f32,
     blk_w2_sum: f32,
     blk_bias_ok: bool,
-    // Magnetometer state.
+    /// The magnetic reference and disturbance state (the heading itself is above).
+    mag: MagState,
+}
+
+/// What the filter has learnt about the magnetic field, all of which
+/// [`OriFilter::restart_mag_reference`] forgets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MagState {
     mag_norm_dip_lp: [f32; 2],
     mag_lp_started: bool,
     mag_ref_norm: f32,
@@ -310,6 +317,25 @@ struct OriState {
     mag_disturbed: bool,
     k_mag_init: f32,
     mag_seen: bool,
+}
+
+impl MagState {
+    const fn new() -> Self {
+        Self {
+            mag_norm_dip_lp: [0.0; 2],
+            mag_lp_started: false,
+            mag_ref_norm: 0.0,
+            mag_ref_dip_rad: 0.0,
+            mag_cand_norm: -1.0,
+            mag_cand_dip_rad: 0.0,
+            mag_cand_t_s: 0.0,
+            mag_undisturbed_t_s: 0.0,
+            mag_reject_t_s: 0.0,
+            mag_disturbed: true,
+            k_mag_init: 1.0,
+            mag_seen: false,
+        }
+    }
 }
 
 impl OriState {
@@ -352,18 +378,7 @@ impl OriState {
             blk_dt_s: 0.0,
             blk_w2_sum: 0.0,
             blk_bias_ok: true,
-            mag_norm_dip_lp: [0.0; 2],
-            mag_lp_started: false,
-            mag_ref_norm: 0.0,
-            mag_ref_dip_rad: 0.0,
-            mag_cand_norm: -1.0,
-            mag_cand_dip_rad: 0.0,
-            mag_cand_t_s: 0.0,
-            mag_undisturbed_t_s: 0.0,
-            mag_reject_t_s: 0.0,
-            mag_disturbed: true,
-            k_mag_init: 1.0,
-            mag_seen: false,
+            mag: MagState::new(),
         }
     }
 }
@@ -459,20 +474,7 @@ impl OriFilter {
     /// otherwise count as a disturbance (readings ignored for up to
     /// [`OriParams::mag_max_rejection_s`]) before it became the new reference.
     pub fn restart_mag_reference(&mut self) {
-        let fresh = OriState::new(self.p0, self.params.gyr_axes_present);
-        let s = &mut self.state;
-        s.mag_norm_dip_lp = fresh.mag_norm_dip_lp;
-        s.mag_lp_started = fresh.mag_lp_started;
-        s.mag_ref_norm = fresh.mag_ref_norm;
-        s.mag_ref_dip_rad = fresh.mag_ref_dip_rad;
-        s.mag_cand_norm = fresh.mag_cand_norm;
-        s.mag_cand_dip_rad = fresh.mag_cand_dip_rad;
-        s.mag_cand_t_s = fresh.mag_cand_t_s;
-        s.mag_undisturbed_t_s = fresh.mag_undisturbed_t_s;
-        s.mag_reject_t_s = fresh.mag_reject_t_s;
-        s.mag_disturbed = fresh.mag_disturbed;
-        s.k_mag_init = fresh.k_mag_init;
-        s.mag_seen = fresh.mag_seen;
+        self.state.mag = MagState::new();
     }
 
     /// Feeds one sample and returns the updated estimate. Never panics; a non-finite or saturated
@@ -678,12 +680,12 @@ impl OriFilter {
             if mag_finite
                 && !mag_sat
                 && quat::norm2(mag) > 0.0
-                && (dt_s > 0.0 || !self.state.mag_seen)
+                && (dt_s > 0.0 || !self.state.mag.mag_seen)
             {
                 let dt_m = if dt_s > 0.0 { dt_s } else { 1e-3 };
                 self.mag_step(mag, dt_m);
             }
-            if self.state.mag_seen && self.state.mag_disturbed {
+            if self.state.mag.mag_seen && self.state.mag.mag_disturbed {
                 flags.insert(SampleFlags::MAG_DISTURBED);
             }
         }
@@ -703,7 +705,7 @@ impl OriFilter {
 
     fn output(&self, flags: SampleFlags, out: &mut OriOutput) {
         let q6 = self.quat_6d();
-        out.quat = if self.state.mag_seen {
+        out.quat = if self.state.mag.mag_seen {
             let [c, s] = self.state.heading_cs;
             quat::normalize(&quat::mul(&[c, 0.0, 0.0, s], &q6))
         } else {
@@ -715,9 +717,9 @@ impl OriFilter {
         out.flags = flags;
         out.at_rest = self.state.at_rest;
         out.acc_disturbed = self.state.acc_disturbed;
-        out.mag_disturbed = self.state.mag_seen && self.state.mag_disturbed;
+        out.mag_disturbed = self.state.mag.mag_seen && self.state.mag.mag_disturbed;
         out.heading_offset_rad = self.state.heading_rad;
-        out.mag_seen = self.state.mag_seen;
+        out.mag_seen = self.state.mag.mag_seen;
     }
 
     /// Starts an empty correction block.
@@ -740,8 +742,8 @@ impl OriFilter {
         s.recovery_left_s = self.params.recovery_s;
         s.rest_t_s = 0.0;
         s.at_rest = false;
-        if s.mag_seen && !s.mag_disturbed {
-            s.k_mag_init = 1.0;
+        if s.mag.mag_seen && !s.mag.mag_disturbed {
+            s.mag.k_mag_init = 1.0;
         }
     }
 
@@ -912,8 +914,8 @@ impl OriFilter {
         let q6 = self.quat_6d();
         let s = &mut self.state;
         let me = quat::rotate(&q6, mag);
-        let first = !s.mag_seen;
-        s.mag_seen = true;
+        let first = !s.mag.mag_seen;
+        s.mag.mag_seen = true;
 
         if p.mag_dist_rejection {
             let norm = quat::sqrt(quat::norm2(&me));
@@ -923,57 +925,58 @@ impl OriFilter {
             // Dip angle (rad, positive below the horizon) as atan2 of the vertical and horizontal
             // parts: f32 arithmetic only (libm's asinf works in f64, soft-float on a Cortex-M4F).
             let dip = -libm::atan2f(me[2], quat::sqrt(me[0] * me[0] + me[1] * me[1]));
-            if !s.mag_lp_started {
-                s.mag_norm_dip_lp = [norm, dip];
-                s.mag_lp_started = true;
+            if !s.mag.mag_lp_started {
+                s.mag.mag_norm_dip_lp = [norm, dip];
+                s.mag.mag_lp_started = true;
             } else {
                 let k = gain(dt_s, p.mag_current_tau_s);
-                s.mag_norm_dip_lp[0] += k * (norm - s.mag_norm_dip_lp[0]);
-                s.mag_norm_dip_lp[1] += k * (dip - s.mag_norm_dip_lp[1]);
+                s.mag.mag_norm_dip_lp[0] += k * (norm - s.mag.mag_norm_dip_lp[0]);
+                s.mag.mag_norm_dip_lp[1] += k * (dip - s.mag.mag_norm_dip_lp[1]);
             }
-            let [n, d] = s.mag_norm_dip_lp;
+            let [n, d] = s.mag.mag_norm_dip_lp;
             let k_ref = gain(dt_s, p.mag_ref_tau_s);
 
             // Is the current field the reference field?
-            if libm::fabsf(n - s.mag_ref_norm) < p.mag_norm_th * s.mag_ref_norm
-                && libm::fabsf(d - s.mag_ref_dip_rad) < p.mag_dip_th_rad
+            if libm::fabsf(n - s.mag.mag_ref_norm) < p.mag_norm_th * s.mag.mag_ref_norm
+                && libm::fabsf(d - s.mag.mag_ref_dip_rad) < p.mag_dip_th_rad
             {
-                s.mag_undisturbed_t_s += dt_s;
-                if s.mag_undisturbed_t_s >= p.mag_min_undisturbed_s {
-                    s.mag_disturbed = false;
-                    s.mag_ref_norm += k_ref * (n - s.mag_ref_norm);
-                    s.mag_ref_dip_rad += k_ref * (d - s.mag_ref_dip_rad);
+                s.mag.mag_undisturbed_t_s += dt_s;
+                if s.mag.mag_undisturbed_t_s >= p.mag_min_undisturbed_s {
+                    s.mag.mag_disturbed = false;
+                    s.mag.mag_ref_norm += k_ref * (n - s.mag.mag_ref_norm);
+                    s.mag.mag_ref_dip_rad += k_ref * (d - s.mag.mag_ref_dip_rad);
                 }
             } else {
-                s.mag_undisturbed_t_s = 0.0;
-                s.mag_disturbed = true;
+                s.mag.mag_undisturbed_t_s = 0.0;
+                s.mag.mag_disturbed = true;
             }
 
             // A new homogeneous field that persists during motion becomes the reference.
-            if libm::fabsf(n - s.mag_cand_norm) < p.mag_norm_th * s.mag_cand_norm
-                && libm::fabsf(d - s.mag_cand_dip_rad) < p.mag_dip_th_rad
+            if libm::fabsf(n - s.mag.mag_cand_norm) < p.mag_norm_th * s.mag.mag_cand_norm
+                && libm::fabsf(d - s.mag.mag_cand_dip_rad) < p.mag_dip_th_rad
             {
                 if quat::norm2(&s.rest_gyr_lp_last) >= sq(p.mag_new_min_gyr_rad_s) {
-                    s.mag_cand_t_s += dt_s;
+                    s.mag.mag_cand_t_s += dt_s;
                 }
-                s.mag_cand_norm += k_ref * (n - s.mag_cand_norm);
-                s.mag_cand_dip_rad += k_ref * (d - s.mag_cand_dip_rad);
-                if s.mag_disturbed
-                    && (s.mag_cand_t_s >= p.mag_new_time_s
-                        || (s.mag_ref_norm == 0.0 && s.mag_cand_t_s >= p.mag_new_first_time_s))
+                s.mag.mag_cand_norm += k_ref * (n - s.mag.mag_cand_norm);
+                s.mag.mag_cand_dip_rad += k_ref * (d - s.mag.mag_cand_dip_rad);
+                if s.mag.mag_disturbed
+                    && (s.mag.mag_cand_t_s >= p.mag_new_time_s
+                        || (s.mag.mag_ref_norm == 0.0
+                            && s.mag.mag_cand_t_s >= p.mag_new_first_time_s))
                 {
-                    s.mag_ref_norm = s.mag_cand_norm;
-                    s.mag_ref_dip_rad = s.mag_cand_dip_rad;
-                    s.mag_disturbed = false;
-                    s.mag_undisturbed_t_s = p.mag_min_undisturbed_s;
+                    s.mag.mag_ref_norm = s.mag.mag_cand_norm;
+                    s.mag.mag_ref_dip_rad = s.mag.mag_cand_dip_rad;
+                    s.mag.mag_disturbed = false;
+                    s.mag.mag_undisturbed_t_s = p.mag_min_undisturbed_s;
                 }
             } else {
-                s.mag_cand_t_s = 0.0;
-                s.mag_cand_norm = n;
-                s.mag_cand_dip_rad = d;
+                s.mag.mag_cand_t_s = 0.0;
+                s.mag.mag_cand_norm = n;
+                s.mag.mag_cand_dip_rad = d;
             }
         } else {
-            s.mag_disturbed = false;
+            s.mag.mag_disturbed = false;
         }
 
         // Heading disagreement: rotate the field by the current offset; it should point to +y.
@@ -988,28 +991,29 @@ impl OriFilter {
 
         let mut k = gain(dt_s, p.tau_mag_s);
         if p.mag_dist_rejection {
-            if s.mag_disturbed {
-                if s.mag_reject_t_s <= p.mag_max_rejection_s {
-                    s.mag_reject_t_s += dt_s;
+            if s.mag.mag_disturbed {
+                if s.mag.mag_reject_t_s <= p.mag_max_rejection_s {
+                    s.mag.mag_reject_t_s += dt_s;
                     k = 0.0;
                 } else {
                     k /= p.mag_rejection_factor.max(1.0);
                 }
             } else {
-                s.mag_reject_t_s = (s.mag_reject_t_s - p.mag_rejection_factor * dt_s).max(0.0);
+                s.mag.mag_reject_t_s =
+                    (s.mag.mag_reject_t_s - p.mag_rejection_factor * dt_s).max(0.0);
             }
         }
         if first {
-            s.k_mag_init = 1.0;
+            s.mag.k_mag_init = 1.0;
         }
-        if s.k_mag_init != 0.0 {
+        if s.mag.k_mag_init != 0.0 {
             // Gain at least 1/N for the first samples: the heading converges immediately.
-            if k < s.k_mag_init {
-                k = s.k_mag_init;
+            if k < s.mag.k_mag_init {
+                k = s.mag.k_mag_init;
             }
-            s.k_mag_init /= s.k_mag_init + 1.0;
-            if s.k_mag_init * p.tau_mag_s < dt_s {
-                s.k_mag_init = 0.0;
+            s.mag.k_mag_init /= s.mag.k_mag_init + 1.0;
+            if s.mag.k_mag_init * p.tau_mag_s < dt_s {
+                s.mag.k_mag_init = 0.0;
             }
         }
         let step = k * dis;
