@@ -170,7 +170,9 @@ fn magnetometer_calibration_is_guided_applied_and_saved() {
     );
     disconnect(&mut h);
 
-    // At rest the readings do not move: refused, with the reason.
+    // At rest the readings do not move: refused, with the reason. (In real time: left at full
+    // speed from the first part, the 60 s stream could end before the calibration starts.)
+    h.state_mut().set_speed(imu_gui::Speed::Factor(1.0));
     connect_sim(&mut h, "rest", 1);
     h.get_by_label("Magnetometer").click();
     h.step();
