@@ -606,3 +606,78 @@ fn mag_heading_option_reaches_spherical_joints_only() {
     assert!(!differs("elbow.angle"), "elbow changed");
     assert!(!differs("wrist.angle"), "wrist changed");
 }
+
+/// Runs `imu-cli ARGS` with a pseudo-terminal as its stdin, stdout and stderr (Python's `pty`,
+/// an outside client) and returns everything it wrote there; `None` (skipped) without Python.
+fn on_a_terminal(args: &[&str]) -> Option<String> {
+    const RUN: &str = "import os, pty, sys\n\
+pid, fd = pty.fork()\n\
+if pid == 0:\n    os.execv(sys.argv[1], sys.argv[1:])\n\
+out = b''\n\
+while True:\n    try:\n        data = os.read(fd, 65536)\n    except OSError:\n        break\n    if not data:\n        break\n    out += data\n\
+_, status = os.waitpid(pid, 0)\n\
+sys.stdout.buffer.write(out)\n\
+sys.exit(os.waitstatus_to_exitcode(status))\n";
+    let py = python_with(&["pty"])?;
+    let out = Command::new(py)
+        .args(["-c", RUN, bin()])
+        .args(args)
+        .output()
+        .expect("run python");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{args:?} on a terminal failed: {text}"
+    );
+    Some(text)
+}
+
+/// On a terminal each pass over the input shows a progress bar named after what it does —
+/// the hinge axes, the magnetometer calibration, the replay itself — over the bytes of the
+/// file, gzip included; `--quiet` shows none, nor does a stderr that is no terminal.
+#[test]
+fn each_pass_over_the_input_shows_a_named_progress_bar_on_a_terminal() {
+    let d = tmp("progress-bars");
+    let input = root().join("fixtures/real_movella_knee1.csv.gz");
+    let chain = root().join("fixtures/real_movella_knee.toml");
+    let out = d.join("est.csv");
+    let args = [
+        "replay",
+        input.to_str().unwrap(),
+        "--chain",
+        chain.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let Some(shown) = on_a_terminal(&args) else {
+        return;
+    };
+    let total = format!(
+        "/{:.2} KiB",
+        std::fs::metadata(&input).unwrap().len() as f64 / 1024.0
+    );
+    for pass in ["hinge axes: ", "magnetometer calibration: ", "replay: "] {
+        let bars: Vec<&str> = shown
+            .split(['\r', '\n'])
+            .filter(|l| l.contains(pass))
+            .collect();
+        assert!(!bars.is_empty(), "no bar for {pass:?} in {shown:?}");
+        assert!(
+            bars.iter().any(|l| l.contains(&total) && l.contains("ETA")),
+            "{pass:?}: no bar over the file's {total}: {bars:?}"
+        );
+    }
+    assert!(lines(&out).len() > 1000);
+    let mut quiet = args.to_vec();
+    quiet.push("--quiet");
+    let shown = on_a_terminal(&quiet).unwrap();
+    assert!(
+        !shown.contains("replay: ") && !shown.contains("ETA"),
+        "{shown:?}"
+    );
+    let (_, stderr) = ok_output(&args);
+    assert!(
+        !stderr.contains("replay: ") && !stderr.contains("ETA"),
+        "{stderr:?}"
+    );
+}

@@ -14,7 +14,7 @@ use egui_plot::{Legend, Line, Plot, PlotPoint, PlotPoints};
 
 use crate::backend::{
     Backend, CalibrationKind, CalibrationState, Command, ConnectRequest, Event, FeedInfo,
-    JointKind, Level, ModuleFrame, Notice, Opener, RecordingState, SourceSpec, Speed,
+    JointKind, Level, ModuleFrame, Notice, Opener, Opening, RecordingState, SourceSpec, Speed,
 };
 use crate::store::Store;
 use crate::view3d::{self, Camera};
@@ -284,6 +284,8 @@ pub struct GuiApp {
     pub form: ConnectForm,
     /// The stream being shown, if connected.
     pub connected: Option<FeedInfo>,
+    /// How far the source being opened has got, while its first pass runs.
+    pub opening: Option<Opening>,
     /// Bounded history for the plots.
     pub store: Store,
     /// Which module the plots show.
@@ -362,6 +364,7 @@ impl GuiApp {
             recording: RecordingState::Idle,
             calibration: CalibrationForm::default(),
             notices: Vec::new(),
+            opening: None,
             camera: Camera::default(),
             auto_fit: true,
             frame_stats: FrameStats::default(),
@@ -475,6 +478,7 @@ impl GuiApp {
                 Event::Calibration(state) => self.calibration.state = state,
                 Event::ActiveCalibration(lines) => self.calibration.active = lines,
                 Event::Notice(n) => self.push_notice(n.level, n.text),
+                Event::Opening(o) => self.opening = o,
             }
         }
         while let Some(batch) = self.backend.try_batch() {
@@ -621,6 +625,14 @@ impl GuiApp {
                 if ui.button("Disconnect").clicked() {
                     self.backend.send(Command::Disconnect);
                 }
+            } else if self.opening.is_some() {
+                if ui
+                    .button("Stop")
+                    .on_hover_text("Stop opening this source.")
+                    .clicked()
+                {
+                    self.backend.send(Command::Disconnect);
+                }
             } else if ui.button("Connect").clicked() {
                 let req = self.form.request();
                 self.backend.send(Command::Connect(req));
@@ -630,10 +642,26 @@ impl GuiApp {
 
     fn status_ui(&mut self, ui: &mut Ui) {
         ui.horizontal(|ui| {
-            match &self.connected {
-                Some(info) => ui.label(format!("connected: {}", info.label)),
-                None => ui.label("not connected"),
-            };
+            match (&self.connected, &self.opening) {
+                (Some(info), _) => {
+                    ui.label(format!("connected: {}", info.label));
+                }
+                (None, Some(o)) => {
+                    let text = format!("{}: {:.1} s of the recording read", o.what, o.stream_s);
+                    match o.fraction {
+                        Some(f) => ui.add(
+                            egui::ProgressBar::new(f)
+                                .desired_width(260.0)
+                                .show_percentage(),
+                        ),
+                        None => ui.spinner(),
+                    };
+                    ui.label(text);
+                }
+                (None, None) => {
+                    ui.label("not connected");
+                }
+            }
             ui.separator();
             ui.label(format!("t = {:.2} s", self.store.latest_t_s));
             ui.separator();

@@ -48,6 +48,16 @@ impl SourceSpec {
     pub fn is_paced(&self) -> bool {
         matches!(self, Self::Sim { .. } | Self::Replay { .. })
     }
+
+    /// The source in words ("recording x.csv", "serial /dev/ttyUSB0 at 115200 baud").
+    pub fn label(&self) -> String {
+        match self {
+            Self::Serial { path, baud } => format!("serial {path} at {baud} baud"),
+            Self::Can { iface } => format!("CAN {iface}"),
+            Self::Sim { scenario, seed } => format!("simulator `{scenario}` (seed {seed})"),
+            Self::Replay { path } => format!("recording {}", path.display()),
+        }
+    }
 }
 
 /// Everything needed to open a source.
@@ -391,7 +401,26 @@ pub enum Event {
     ActiveCalibration(Vec<String>),
     /// A message for the user.
     Notice(Notice),
+    /// Opening a source takes a pass over the recording first (its magnetometers' calibration
+    /// from its own motion): how far it has got, about ten times a second; `None` once the
+    /// opening is over, whether it connected, failed or was stopped.
+    Opening(Option<Opening>),
 }
+
+/// How far the opening of a source has got.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Opening {
+    /// What is being done, as a phrase ("calibrating the magnetometers of recording x.csv").
+    pub what: String,
+    /// Fraction of the file done, in [0, 1].
+    pub fraction: Option<f32>,
+    /// Stream time reached, seconds.
+    pub stream_s: f64,
+}
+
+/// An opener's report of its progress: returns `false` when the opening is to stop (the user
+/// disconnected or asked for another source meanwhile).
+pub type OpenProgress<'a> = &'a mut dyn FnMut(Opening) -> bool;
 
 /// An error from a feed: what failed, in a sentence that names the thing and where.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -519,8 +548,13 @@ pub trait Feed: Send {
     fn calibration_cancel(&mut self);
 }
 
-/// Builds a [`Feed`] from a request. The default one is [`crate::sources::open`].
-pub type Opener = Box<dyn Fn(&ConnectRequest) -> Result<Box<dyn Feed>, FeedError> + Send>;
+/// Builds a [`Feed`] from a request, reporting a long opening's progress (and stopping when
+/// the progress callback says so). The default one is [`crate::sources::open`].
+pub type Opener =
+    Box<dyn Fn(&ConnectRequest, OpenProgress<'_>) -> Result<Box<dyn Feed>, FeedError> + Send>;
+
+/// Least time between two [`Event::Opening`] reports.
+const OPENING_REPORT_EVERY: Duration = Duration::from_millis(100);
 
 /// Capacity of the data channel in batches (the worker sends one every ~16 ms while data flows).
 pub const DATA_CHANNEL_BATCHES: usize = 64;
@@ -661,6 +695,8 @@ struct Worker {
     ended: bool,
     paced: bool,
     seek_epoch: u64,
+    /// Commands that arrived while a source was being opened, to be handled next.
+    deferred: std::collections::VecDeque<Command>,
 }
 
 impl Worker {
@@ -686,6 +722,7 @@ impl Worker {
             ended: false,
             paced: false,
             seek_epoch: 0,
+            deferred: std::collections::VecDeque::new(),
         }
     }
 
@@ -708,7 +745,9 @@ impl Worker {
             // progress runs on while paused, so the new position shows at once).
             let seeking = self.feed.as_ref().is_some_and(|f| f.seeking());
             let idle = self.feed.is_none() || self.ended || (self.pace.paused && !seeking);
-            let next = if idle {
+            let next = if let Some(c) = self.deferred.pop_front() {
+                Some(c)
+            } else if idle {
                 match self.commands.recv_timeout(Duration::from_millis(50)) {
                     Ok(c) => Some(c),
                     Err(mpsc::RecvTimeoutError::Timeout) => None,
@@ -740,8 +779,54 @@ impl Worker {
             Command::Shutdown => return false,
             Command::Connect(req) => {
                 self.close(None);
-                let opened = guard(&format!("opening {:?}", req.source), || (self.opener)(&req));
+                let mut stopped = false;
+                let mut reported = false;
+                let mut last_report: Option<Instant> = None;
+                let opened = {
+                    let (commands, deferred, events, repaint) = (
+                        &self.commands,
+                        &mut self.deferred,
+                        &self.events,
+                        &self.repaint,
+                    );
+                    let mut progress = |o: Opening| {
+                        // The user may give up meanwhile: disconnecting stops the opening, so
+                        // does another source (opened next); other commands wait.
+                        while let Ok(c) = commands.try_recv() {
+                            match c {
+                                Command::Disconnect => stopped = true,
+                                Command::Connect(_) | Command::Shutdown => {
+                                    stopped = true;
+                                    deferred.push_back(c);
+                                }
+                                other => deferred.push_back(other),
+                            }
+                        }
+                        if stopped {
+                            return false;
+                        }
+                        if last_report.is_none_or(|t| t.elapsed() >= OPENING_REPORT_EVERY) {
+                            last_report = Some(Instant::now());
+                            reported = true;
+                            let _ = events.send(Event::Opening(Some(o)));
+                            repaint();
+                        }
+                        true
+                    };
+                    guard(&format!("opening {:?}", req.source), || {
+                        (self.opener)(&req, &mut progress)
+                    })
+                };
+                if reported {
+                    self.emit(Event::Opening(None));
+                }
                 match opened {
+                    Ok(_) | Err(_) if stopped => {
+                        self.notice(
+                            Level::Info,
+                            format!("Stopped opening {}.", req.source.label()),
+                        );
+                    }
                     Ok(feed) => {
                         let info = feed.info();
                         // A new source starts running (not paused) at the chosen speed.

@@ -7,6 +7,7 @@
 //! [`DISPLAY_RATE_HZ`]. Calibrations call H2's static calibrator (through the session's
 //! pipelines) and H3's single-axis correction, plus imu-io's principal-axis fit.
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -30,8 +31,8 @@ use imu_io::sources::{Source, SourceEvent};
 
 use crate::backend::{
     Batch, CalibrationKind, ConnectRequest, Feed, FeedError, FeedInfo, JointFrame, JointInfo,
-    JointKind, LinkHealth, ModuleFrame, ModuleHealth, PollStatus, PoseFrame, RecordingSummary,
-    SegmentLine, SourceSpec,
+    JointKind, LinkHealth, ModuleFrame, ModuleHealth, OpenProgress, Opening, PollStatus, PoseFrame,
+    RecordingSummary, SegmentLine, SourceSpec,
 };
 
 /// Rate at which display samples are taken from the stream, per module, Hz.
@@ -39,9 +40,10 @@ pub const DISPLAY_RATE_HZ: f64 = 200.0;
 /// Most rate vectors kept for an axis calibration (about 3 min at 1 kHz).
 const MAX_AXIS_RATES: usize = 200_000;
 
-/// Opens the source a request names, with its chain and calibration.
-pub fn open(req: &ConnectRequest) -> Result<Box<dyn Feed>, FeedError> {
-    Ok(Box::new(ImuIoFeed::open(req)?))
+/// Opens the source a request names, with its chain and calibration. A recording's first pass
+/// (its magnetometers' calibration) reports to `progress` and stops when it returns `false`.
+pub fn open(req: &ConnectRequest, progress: OpenProgress<'_>) -> Result<Box<dyn Feed>, FeedError> {
+    Ok(Box::new(ImuIoFeed::open(req, progress)?))
 }
 
 /// Names of the simulator's scenarios.
@@ -160,27 +162,19 @@ struct Opened {
     mag_calibrated: Vec<(String, SensorCalibration, String)>,
 }
 
-fn source_label(spec: &SourceSpec) -> String {
-    match spec {
-        SourceSpec::Serial { path, baud } => format!("serial {path} at {baud} baud"),
-        SourceSpec::Can { iface } => format!("CAN {iface}"),
-        SourceSpec::Sim { scenario, seed } => format!("simulator `{scenario}` (seed {seed})"),
-        SourceSpec::Replay { path } => format!("recording {}", path.display()),
-    }
-}
-
 /// Opens the request's source and a session for it; `live` holds sensor calibrations made in
 /// the app so far, which override the request's calibration file (a session re-opened by a
 /// backward seek keeps them). With `mag_pass`, a recording's magnetometers that no calibration
 /// corrects are first calibrated from its own motion, as `imu-cli replay` does
-/// (`imu_io::mag_self_calibration`).
+/// (`imu_io::mag_self_calibration`), reporting the pass's progress there; when that says stop,
+/// the opening fails with a message saying so.
 fn open_parts(
     req: &ConnectRequest,
     live: &CalibrationFile,
-    mag_pass: bool,
+    mag_pass: Option<OpenProgress<'_>>,
 ) -> Result<Opened, FeedError> {
     let mut mag_calibrated = Vec::new();
-    let label = source_label(&req.source);
+    let label = req.source.label();
     let mut cfg = SessionConfig {
         collect_ticks: true,
         // As `imu-cli replay` under its default (best) method.
@@ -230,9 +224,22 @@ fn open_parts(
             cfg.chain = user_chain.clone();
             let src = imu_io::sources::open_file(path)
                 .map_err(|e| fatal("Cannot open the recording", e))?;
-            if mag_pass {
-                let results = calibrate_magnetometers(path, &mut cfg)
-                    .map_err(|e| fatal("Cannot read the recording", e))?;
+            if let Some(progress) = mag_pass {
+                let what = format!("calibrating the magnetometers of {label}");
+                let results = calibrate_magnetometers(path, &mut cfg, &mut |p| {
+                    let go_on = progress(Opening {
+                        what: what.clone(),
+                        fraction: p.fraction().map(|f| f as f32),
+                        stream_s: p.stream_s,
+                    });
+                    if go_on {
+                        ControlFlow::Continue(())
+                    } else {
+                        ControlFlow::Break(())
+                    }
+                })
+                .map_err(|e| fatal("Cannot read the recording", e))?
+                .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
                 for r in results.iter().filter(|r| r.fit.is_ok()) {
                     if let Some(entry) = cfg
                         .calibration
@@ -379,13 +386,13 @@ impl std::fmt::Debug for ImuIoFeed {
 
 impl ImuIoFeed {
     /// Opens the request's source, chain and calibration.
-    pub fn open(req: &ConnectRequest) -> Result<Self, FeedError> {
+    pub fn open(req: &ConnectRequest, progress: OpenProgress<'_>) -> Result<Self, FeedError> {
         let Opened {
             source,
             session,
             info,
             mag_calibrated,
-        } = open_parts(req, &CalibrationFile::default(), true)?;
+        } = open_parts(req, &CalibrationFile::default(), Some(progress))?;
         let duration_scan = match &req.source {
             SourceSpec::Replay { path } => LengthScan::start(path),
             _ => None,
@@ -849,7 +856,7 @@ impl Feed for ImuIoFeed {
             // Processing is stateful (orientations integrate): start over and run up to t_s.
             let Opened {
                 source, session, ..
-            } = open_parts(&self.req, &self.live_cal, false)?;
+            } = open_parts(&self.req, &self.live_cal, None)?;
             self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
@@ -1162,7 +1169,7 @@ mod tests {
                 mut source,
                 mut session,
                 ..
-            } = open_parts(&req, &CalibrationFile::default(), false).unwrap();
+            } = open_parts(&req, &CalibrationFile::default(), None).unwrap();
             while session.tracker().is_none() {
                 let ev = source
                     .next_event(Duration::ZERO)

@@ -37,7 +37,7 @@ pub fn info_32_modules() -> FeedInfo {
 /// An app that shows `info` as if connected, with a worker that opens nothing: the UI alone,
 /// fed by [`batch_at`] / [`fill_store`].
 pub fn app_showing(info: FeedInfo) -> GuiApp {
-    let mut app = GuiApp::with_opener(Box::new(|_| {
+    let mut app = GuiApp::with_opener(Box::new(|_, _| {
         Err(FeedError::fatal("synthetic display data: no source"))
     }));
     app.store.reset(info.clone());

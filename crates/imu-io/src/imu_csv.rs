@@ -143,16 +143,64 @@ pub fn is_gzip(path: &Path) -> Result<bool> {
 
 /// Opens a file for streaming, transparently decompressing gzip (detected by content).
 pub fn open_maybe_gz(path: &Path) -> Result<Box<dyn BufRead + Send>> {
+    Ok(open_counted(path)?.0)
+}
+
+/// How much of a file its reader has taken from the disk, for progress bars: the file's own
+/// bytes (compressed ones for gzip), so `read` counts up to `len` whatever the content. Reads
+/// run ahead of what has been parsed by at most the readers' buffers (64 KiB each).
+#[derive(Debug, Clone)]
+pub struct FileProgress {
+    read: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    len: Option<u64>,
+}
+
+impl FileProgress {
+    /// Bytes of the file read so far and its length (when the file system gives one).
+    pub fn get(&self) -> (u64, Option<u64>) {
+        (
+            self.read.load(std::sync::atomic::Ordering::Relaxed),
+            self.len,
+        )
+    }
+}
+
+/// A reader that counts the bytes it passes on.
+struct Counted<R> {
+    inner: R,
+    read: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl<R: Read> Read for Counted<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read
+            .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// [`open_maybe_gz`] with the [`FileProgress`] of the file under it.
+pub fn open_counted(path: &Path) -> Result<(Box<dyn BufRead + Send>, FileProgress)> {
     let gz = is_gzip(path)?;
     let f = File::open(path).map_err(|e| io_err(path, "open", e))?;
-    Ok(if gz {
+    let progress = FileProgress {
+        read: Default::default(),
+        len: f.metadata().ok().map(|m| m.len()),
+    };
+    let f = Counted {
+        inner: f,
+        read: progress.read.clone(),
+    };
+    let reader: Box<dyn BufRead + Send> = if gz {
         Box::new(BufReader::with_capacity(
             1 << 16,
             flate2::read::MultiGzDecoder::new(BufReader::new(f)),
         ))
     } else {
         Box::new(BufReader::with_capacity(1 << 16, f))
-    })
+    };
+    Ok((reader, progress))
 }
 
 fn valid_name(name: &str) -> bool {

@@ -10,6 +10,7 @@
 //! readings as they are. Nothing is read when the recording cannot carry magnetometer readings
 //! (an imu-csv file without `mag` columns, raw records whose sensor model has no magnetometer).
 
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::time::Duration;
 
@@ -90,12 +91,51 @@ pub fn refusal_hint(e: &CalibError) -> &'static str {
     }
 }
 
+/// How far a pass over a recording has got, for a progress bar.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassProgress {
+    /// Bytes of the recording consumed so far (decompressed bytes for gzip files).
+    pub bytes_read: u64,
+    /// The recording's size in bytes, when that is what `bytes_read` counts up to (not for
+    /// gzip files).
+    pub total_bytes: Option<u64>,
+    /// Stream time reached, seconds from the start of the recording.
+    pub stream_s: f64,
+}
+
+impl PassProgress {
+    /// Where a pass of `session` over `source` stands.
+    pub fn of(source: &dyn crate::sources::Source, session: &Session) -> Self {
+        let (bytes_read, total_bytes) = source.progress();
+        Self {
+            bytes_read,
+            total_bytes,
+            stream_s: session.elapsed_s(),
+        }
+    }
+
+    /// The fraction of the file done, in [0, 1], when the total is known.
+    pub fn fraction(&self) -> Option<f64> {
+        self.total_bytes
+            .filter(|t| *t > 0)
+            .map(|t| (self.bytes_read as f64 / t as f64).clamp(0.0, 1.0))
+    }
+}
+
+/// Events between two calls of a pass's progress callback.
+pub const PROGRESS_EVERY_EVENTS: u64 = 256;
+
 /// Runs the pass over `input` with `cfg` and adds the accepted fits to `cfg.calibration`;
 /// returns one entry per sensor it looked at (sensors already calibrated are skipped).
+///
+/// `progress` is called every [`PROGRESS_EVERY_EVENTS`] source events (and once at the end of
+/// the file); when it returns [`ControlFlow::Break`] the pass stops, `cfg` is left as it was
+/// and the result is `Ok(None)` (a front end whose user gave up waiting).
 pub fn calibrate_magnetometers(
     input: &Path,
     cfg: &mut SessionConfig,
-) -> Result<Vec<MagSelfCalibration>> {
+    progress: &mut dyn FnMut(PassProgress) -> ControlFlow<()>,
+) -> Result<Option<Vec<MagSelfCalibration>>> {
     let mut source = open_file(input)?;
     let may_have_mag = match source.csv_layout() {
         Some(layout) => layout.sensors.iter().any(|s| s.has_mag()),
@@ -104,7 +144,7 @@ pub fn calibrate_magnetometers(
             .any(|p| p.mag_model != imu_core::pipeline::MagModel::None),
     };
     if !may_have_mag {
-        return Ok(Vec::new());
+        return Ok(Some(Vec::new()));
     }
     let mut first = cfg.clone();
     first.axis_estimation = AxisEstimation::CollectOnly;
@@ -113,10 +153,20 @@ pub fn calibrate_magnetometers(
     first.collect_mag = true;
     first.mag_online = None;
     let mut session = Session::new(first, source.info(), source.csv_layout())?;
+    let mut n = 0u64;
     while let Some(ev) = source.next_event(Duration::ZERO)? {
         session.feed(ev)?;
+        n += 1;
+        if n % PROGRESS_EVERY_EVENTS == 0
+            && progress(PassProgress::of(source.as_ref(), &session)).is_break()
+        {
+            return Ok(None);
+        }
     }
     session.finish()?;
+    if progress(PassProgress::of(source.as_ref(), &session)).is_break() {
+        return Ok(None);
+    }
     let mut done = Vec::new();
     for (name, readings) in session.mag_readings() {
         let calibrated = cfg
@@ -141,5 +191,5 @@ pub fn calibrate_magnetometers(
             fit,
         });
     }
-    Ok(done)
+    Ok(Some(done))
 }

@@ -12,7 +12,7 @@ use imu_core::ImuSample;
 
 use crate::candump::{CanFrame, CandumpReader};
 use crate::error::{Error, PortErrorKind, Result, io_err};
-use crate::imu_csv::{CsvLayout, CsvRow, ImuCsvReader, is_gzip, open_maybe_gz};
+use crate::imu_csv::{CsvLayout, CsvRow, FileProgress, ImuCsvReader, open_counted};
 use crate::mcap_io::{ENCODING_CAN, ENCODING_SERIAL, McapItem, McapReader, decode_can};
 
 /// One unit of input.
@@ -66,7 +66,8 @@ pub trait Source: Send {
     fn metadata(&self) -> &[(String, BTreeMap<String, String>)] {
         &[]
     }
-    /// Bytes consumed so far and the total, when known (for progress bars).
+    /// Bytes of the file read so far and its length, when known (for progress bars; the
+    /// file's own bytes, compressed ones for gzip). Live sources: `(0, None)`.
     fn progress(&self) -> (u64, Option<u64>) {
         (0, None)
     }
@@ -149,14 +150,20 @@ fn file_len(path: &Path) -> Option<u64> {
 pub struct CsvSource {
     reader: ImuCsvReader,
     layout: CsvLayout,
+    file: FileProgress,
 }
 
 impl CsvSource {
     /// Opens `path` (plain or gzip) and reads its header.
     pub fn open(path: &Path) -> Result<Self> {
-        let reader = ImuCsvReader::open(path)?;
+        let (input, file) = open_counted(path)?;
+        let reader = ImuCsvReader::from_reader(path, input)?;
         let layout = reader.layout().clone();
-        Ok(Self { reader, layout })
+        Ok(Self {
+            reader,
+            layout,
+            file,
+        })
     }
 
     /// The `# key: value` metadata.
@@ -190,6 +197,10 @@ impl Source for CsvSource {
     fn csv_layout(&self) -> Option<&CsvLayout> {
         Some(&self.layout)
     }
+
+    fn progress(&self) -> (u64, Option<u64>) {
+        self.file.get()
+    }
 }
 
 /// Raw serial capture: the bytes a port delivered, nothing else.
@@ -197,7 +208,7 @@ pub struct CaptureSource {
     path: PathBuf,
     input: Box<dyn std::io::BufRead + Send>,
     consumed: u64,
-    total: Option<u64>,
+    file: FileProgress,
 }
 
 impl std::fmt::Debug for CaptureSource {
@@ -211,13 +222,12 @@ impl std::fmt::Debug for CaptureSource {
 impl CaptureSource {
     /// Opens a capture (plain or gzip).
     pub fn open(path: &Path) -> Result<Self> {
-        // `consumed` counts decompressed bytes: a gzip file's length is no total for them.
-        let total = if is_gzip(path)? { None } else { file_len(path) };
+        let (input, file) = open_counted(path)?;
         Ok(Self {
             path: path.to_path_buf(),
-            input: open_maybe_gz(path)?,
+            input,
             consumed: 0,
-            total,
+            file,
         })
     }
 }
@@ -259,7 +269,7 @@ impl Source for CaptureSource {
     }
 
     fn progress(&self) -> (u64, Option<u64>) {
-        (self.consumed, self.total)
+        self.file.get()
     }
 }
 
@@ -269,15 +279,18 @@ pub struct CandumpSource {
     path: PathBuf,
     reader: CandumpReader,
     iface: Option<String>,
+    file: FileProgress,
 }
 
 impl CandumpSource {
     /// Opens a log.
     pub fn open(path: &Path) -> Result<Self> {
+        let (input, file) = open_counted(path)?;
         Ok(Self {
             path: path.to_path_buf(),
-            reader: CandumpReader::open(path)?,
+            reader: CandumpReader::from_reader(path, input),
             iface: None,
+            file,
         })
     }
 }
@@ -300,6 +313,10 @@ impl Source for CandumpSource {
             self.iface.get_or_insert(iface);
             SourceEvent::Can(f)
         }))
+    }
+
+    fn progress(&self) -> (u64, Option<u64>) {
+        self.file.get()
     }
 }
 
@@ -673,34 +690,77 @@ impl Source for CanSource {
 mod tests {
     use super::*;
 
-    /// The progress of a capture counts the bytes it delivers: a plain file's length is their
-    /// total, a gzip file's is not (the bar would run past its end).
+    /// Every file source reports the bytes of the file it has read against the file's length,
+    /// gzip or not, so a progress bar runs from the start to exactly its end.
     #[test]
-    fn capture_progress_has_a_total_only_for_plain_files() {
+    fn file_progress_counts_the_files_own_bytes_up_to_its_length() {
         use std::io::Write;
-        let dir = std::env::temp_dir().join(format!("imu-io-cap-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("imu-io-progress-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let data: Vec<u8> = (0..20_000u32).map(|i| (i % 7) as u8).collect();
-        let plain = dir.join("c.bin");
-        std::fs::write(&plain, &data).unwrap();
-        let gz_path = dir.join("c.bin.gz");
-        let mut gz = flate2::write::GzEncoder::new(
-            std::fs::File::create(&gz_path).unwrap(),
-            flate2::Compression::fast(),
-        );
-        gz.write_all(&data).unwrap();
-        gz.finish().unwrap();
-        for (path, total) in [(&plain, Some(data.len() as u64)), (&gz_path, None)] {
-            let mut src = CaptureSource::open(path).unwrap();
-            assert_eq!(src.progress(), (0, total), "{}", path.display());
-            let mut got = 0u64;
-            while let Some(SourceEvent::SerialBytes { bytes, .. }) =
-                src.next_event(Duration::ZERO).unwrap()
-            {
-                got += bytes.len() as u64;
+        // Digits that do not repeat, so even the gzip files span several 64 KiB reads.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut csv =
+            String::from("# rate_hz: 100\nt,a.acc_x,a.acc_y,a.acc_z,a.gyr_x,a.gyr_y,a.gyr_z\n");
+        let mut log = String::new();
+        for k in 0..20_000u64 {
+            let v: Vec<String> = (0..6)
+                .map(|_| format!("{:.6}", (next() % 1_000_000) as f64 * 1e-5))
+                .collect();
+            csv.push_str(&format!("{:.3},{}\n", k as f64 * 0.01, v.join(",")));
+            log.push_str(&format!(
+                "({:.6}) can0 1{:02X}#{:016X}\n",
+                k as f64 * 0.001,
+                k % 32,
+                next()
+            ));
+        }
+        let capture: Vec<u8> = (0..400_000).map(|_| next() as u8).collect();
+        let mut files = Vec::new();
+        for (name, bytes) in [
+            ("r.csv", csv.as_bytes()),
+            ("c.bin", &capture[..]),
+            ("d.log", log.as_bytes()),
+        ] {
+            let plain = dir.join(name);
+            std::fs::write(&plain, bytes).unwrap();
+            let gz_path = dir.join(format!("{name}.gz"));
+            let mut gz = flate2::write::GzEncoder::new(
+                std::fs::File::create(&gz_path).unwrap(),
+                flate2::Compression::fast(),
+            );
+            gz.write_all(bytes).unwrap();
+            gz.finish().unwrap();
+            files.push(plain);
+            files.push(gz_path);
+        }
+        for path in &files {
+            let len = std::fs::metadata(path).unwrap().len();
+            let mut src = open_file(path).unwrap();
+            let (mut last, total) = src.progress();
+            assert_eq!(total, Some(len), "{}", path.display());
+            let mut part_way = false;
+            while src.next_event(Duration::ZERO).unwrap().is_some() {
+                let (read, _) = src.progress();
+                assert!(
+                    read >= last && read <= len,
+                    "{}: {read} after {last} of {len}",
+                    path.display()
+                );
+                part_way |= read > 0 && read < len;
+                last = read;
             }
-            assert_eq!(got, data.len() as u64);
-            assert_eq!(src.progress(), (got, total), "{}", path.display());
+            assert_eq!(src.progress(), (len, Some(len)), "{}", path.display());
+            assert!(
+                part_way,
+                "{}: the count never stood between 0 and the end",
+                path.display()
+            );
         }
         std::fs::remove_dir_all(dir).unwrap();
     }

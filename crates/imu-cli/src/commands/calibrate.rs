@@ -354,7 +354,7 @@ fn hinge_axes_from_motion(
     cfg: SessionConfig,
     file: &mut CalibrationFile,
 ) -> Result<()> {
-    let Some(estimates) = hinge_axes_over_file(&a.input, &cfg)? else {
+    let Some(estimates) = hinge_axes_over_file(&a.input, &cfg, &mut |_| {})? else {
         return Ok(());
     };
     for (name, r) in estimates {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
-use imu_io::mag_self_calibration::calibrate_magnetometers;
+use imu_io::mag_self_calibration::{PassProgress, calibrate_magnetometers};
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{
     AxisEstimation, ErrorTable, HingeAxisEstimate, MagOnline, Session, SessionConfig,
@@ -76,6 +76,60 @@ pub fn drive(
     }
 }
 
+/// The progress bar of one pass over the input on stderr, named by what the pass does (a
+/// replay can read the file up to three times: hinge axes, magnetometer calibration, the
+/// replay itself). Files of known size get a bar over the bytes read, compressed ones a spinner
+/// with the recording time reached. Nothing is drawn when quiet or when stderr is no terminal.
+struct PassBar {
+    bar: Option<indicatif::ProgressBar>,
+    /// Whether the style (bar or spinner) has been chosen, at the first report.
+    styled: std::cell::Cell<bool>,
+}
+
+impl PassBar {
+    fn new(what: &str, quiet: bool) -> Self {
+        let bar = (!quiet && stderr_is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.set_prefix(what.to_string());
+            bar
+        });
+        Self {
+            bar,
+            styled: std::cell::Cell::new(false),
+        }
+    }
+
+    fn show(&self, p: PassProgress) {
+        let Some(bar) = &self.bar else { return };
+        let total = p.total_bytes.filter(|t| *t > 0);
+        if !self.styled.replace(true) {
+            let style = match total {
+                Some(total) => {
+                    bar.set_length(total);
+                    "{spinner} {prefix}: {bytes}/{total_bytes} {wide_bar} {msg} ETA {eta}"
+                }
+                None => "{spinner} {prefix}: {msg}",
+            };
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(style)
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+        }
+        bar.set_message(format!("{:.1} s", p.stream_s));
+        if total.is_some() {
+            bar.set_position(p.bytes_read);
+        } else {
+            bar.tick();
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
 /// Prints the error table (degrees) to `out`.
 pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result<()> {
     writeln!(
@@ -105,7 +159,10 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
 /// anyway, with a warning. Prints the axes and the quality figures to stderr (unless `quiet`;
 /// warnings always).
 fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> Result<()> {
-    let Some(estimates) = hinge_axes_over_file(&a.input, cfg)? else {
+    let bar = PassBar::new("hinge axes", quiet);
+    let estimates = hinge_axes_over_file(&a.input, cfg, &mut |p| bar.show(p));
+    bar.finish();
+    let Some(estimates) = estimates? else {
         return Ok(());
     };
     for (name, r) in estimates {
@@ -140,8 +197,12 @@ pub type HingeFit = (String, std::result::Result<HingeAxisEstimate, String>);
 /// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis: one
 /// pass of the session pipeline in [`AxisEstimation::CollectOnly`] (clean gyro and acc pairs,
 /// no tracker, no rows), then `imu_core::calib::hinge` per hinge. `None` when axis estimation
-/// is off or every hinge has an axis.
-pub fn hinge_axes_over_file(input: &Path, cfg: &SessionConfig) -> Result<Option<Vec<HingeFit>>> {
+/// is off or every hinge has an axis. `progress` is told how far the pass has got.
+pub fn hinge_axes_over_file(
+    input: &Path,
+    cfg: &SessionConfig,
+    progress: &mut dyn FnMut(PassProgress),
+) -> Result<Option<Vec<HingeFit>>> {
     if cfg.axis_estimation == AxisEstimation::Off {
         return Ok(None);
     }
@@ -153,7 +214,9 @@ pub fn hinge_axes_over_file(input: &Path, cfg: &SessionConfig) -> Result<Option<
     if session.hinges_without_axis().is_empty() {
         return Ok(None);
     }
-    drive(source.as_mut(), &mut session, |_, _| {})?;
+    drive(source.as_mut(), &mut session, |src, s| {
+        progress(PassProgress::of(src, s))
+    })?;
     Ok(Some(session.estimate_hinge_axes()))
 }
 
@@ -166,7 +229,14 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     if a.mag_calibration == MagSelfCalibration::Auto {
         // What the recording's own motion says about magnetometers the calibration leaves
         // uncorrected (imu_io::mag_self_calibration; the GUI's playback does the same).
-        for r in calibrate_magnetometers(&a.input, &mut cfg)? {
+        let bar = PassBar::new("magnetometer calibration", a.quiet);
+        let results = calibrate_magnetometers(&a.input, &mut cfg, &mut |p| {
+            bar.show(p);
+            std::ops::ControlFlow::Continue(())
+        });
+        bar.finish();
+        // The callback never stops the pass, so there is always a result.
+        for r in results?.unwrap_or_default() {
             if !a.quiet {
                 let off = if r.fit.is_ok() {
                     "; --mag-calibration off keeps the readings as they are"
@@ -205,30 +275,11 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             }
         }
     }
-    let bar = (!a.quiet && stderr_is_terminal()).then(|| match source.progress().1 {
-        // Files of known size: a bar over the bytes read.
-        Some(total) if total > 0 => {
-            let bar = indicatif::ProgressBar::new(total);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{spinner} {bytes}/{total_bytes} {wide_bar} {msg} ETA {eta}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            bar
-        }
-        // Compressed or unsized input: a spinner with the recording time reached.
-        _ => indicatif::ProgressBar::new_spinner(),
-    });
+    let bar = PassBar::new("replay", a.quiet);
     let result = drive(source.as_mut(), &mut session, |src, s| {
-        if let Some(b) = &bar {
-            b.set_position(src.progress().0);
-            b.set_message(format!("{:.1} s", s.elapsed_s()));
-        }
+        bar.show(PassProgress::of(src, s));
     });
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    bar.finish();
     result?;
     if !a.quiet {
         for note in session.drain_notes() {
