@@ -681,3 +681,78 @@ fn each_pass_over_the_input_shows_a_named_progress_bar_on_a_terminal() {
         "{stderr:?}"
     );
 }
+
+/// A chain that declares where it starts (`start_deg`, imu-io's chain TOML) reads its joint
+/// angles from there: the human arm's elbow 30° more, the shoulder `R_start·R_since`, every
+/// orientation as without it.
+#[test]
+fn declared_start_angles_move_only_the_origin_of_the_joint_angles() {
+    let d = tmp("start-angles");
+    let input = root().join("fixtures/sim-human-arm.csv");
+    let plain_chain = root().join("fixtures/sim-human-arm.chain.toml");
+    let text = std::fs::read_to_string(&plain_chain).unwrap();
+    let declared = text
+        .replace(
+            "kind = \"spherical\"",
+            "kind = \"spherical\"\nstart_deg = [10.0, -20.0, 30.0]",
+        )
+        .replace(
+            "axis = [0.000000000, 1.000000000, 0.000000000]",
+            "axis = [0.000000000, 1.000000000, 0.000000000]\nstart_deg = 30",
+        );
+    assert_ne!(declared, text);
+    let declared_chain = d.join("declared.toml");
+    std::fs::write(&declared_chain, declared).unwrap();
+    let table = |chain: &std::path::Path, out: &str| {
+        let out = d.join(out);
+        replay_to(&input, &out, &["--chain", chain.to_str().unwrap()]);
+        let rows = lines(&out);
+        let header: Vec<String> = rows[0].split(',').map(str::to_string).collect();
+        let values: Vec<Vec<f64>> = rows[1..]
+            .iter()
+            .map(|r| {
+                r.split(',')
+                    .map(|v| v.parse().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect();
+        (header, values)
+    };
+    let (header, a) = table(&plain_chain, "plain.csv");
+    let (header_b, b) = table(&declared_chain, "declared.csv");
+    assert_eq!(header, header_b);
+    assert_eq!(a.len(), b.len());
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let zyx = |r: f64, p: f64, y: f64| {
+        nalgebra::UnitQuaternion::from_euler_angles(r, p, y) // Rz(y)·Ry(p)·Rx(r)
+    };
+    let start = zyx(10f64.to_radians(), -20f64.to_radians(), 30f64.to_radians());
+    let (elbow, sh) = (
+        col("elbow.angle"),
+        [
+            col("shoulder.roll"),
+            col("shoulder.pitch"),
+            col("shoulder.yaw"),
+        ],
+    );
+    let mut compared = 0;
+    for (ra, rb) in a.iter().zip(&b) {
+        if !(ra[elbow].is_finite() && ra[sh[0]].is_finite()) {
+            continue;
+        }
+        compared += 1;
+        let d_elbow = rb[elbow] - ra[elbow] - 30f64.to_radians();
+        assert!(d_elbow.abs() < 1e-4, "t = {}: elbow {d_elbow}", ra[0]);
+        let since = zyx(ra[sh[0]], ra[sh[1]], ra[sh[2]]);
+        let got = zyx(rb[sh[0]], rb[sh[1]], rb[sh[2]]);
+        let e = (start * since).angle_to(&got);
+        assert!(e < 1e-4, "t = {}: shoulder off by {e} rad", ra[0]);
+        for (i, h) in header.iter().enumerate() {
+            if h.contains(".quat") {
+                let same = (ra[i] - rb[i]).abs() < 1e-5 || (ra[i].is_nan() && rb[i].is_nan());
+                assert!(same, "t = {}: {h} {} vs {}", ra[0], ra[i], rb[i]);
+            }
+        }
+    }
+    assert!(compared > a.len() / 2, "{compared} of {} rows", a.len());
+}

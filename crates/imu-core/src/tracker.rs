@@ -185,7 +185,9 @@
 //! ([`Tracker::set_hinge_axes`]) needs no such assumption: its zero pose maps the child axis onto
 //! the parent axis and the child's gravity direction as well as possible onto the parent's
 //! (unless the axis is near vertical), so the constrained estimate and the differential angle
-//! share one zero. [`Tracker::set_sensor_orientation`] and
+//! share one zero. [`Tracker::set_start_angles`] declares the angles of the start pose, for a
+//! chain that does not start in its zero pose (the rotations stay; only the angles' origin
+//! moves). [`Tracker::set_sensor_orientation`] and
 //! [`Tracker::set_joint_angles`] declare a start pose instead.
 //!
 //! # Calibration and rigid bodies
@@ -412,8 +414,8 @@ impl JointFlags {
 /// A joint's angles.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum JointAngles {
-    /// Hinge angle in rad about the hinge axis (child frame), 0 at the start pose.
-    /// `NAN` while the axis is unknown.
+    /// Hinge angle in rad about the hinge axis (child frame), 0 at the start pose (or the
+    /// declared start angle, [`Tracker::set_start_angles`]). `NAN` while the axis is unknown.
     Hinge {
         /// Angle, rad.
         angle_rad: f32,
@@ -531,6 +533,12 @@ pub enum TrackerError {
         /// Joint index.
         joint: usize,
     },
+    /// Start angles were declared for a joint that has already started (declare them before
+    /// its sensors' first samples; later, [`Tracker::set_joint_angles`] re-labels the angles).
+    JointStarted {
+        /// Joint index.
+        joint: usize,
+    },
     /// A hinge axis was given for a spherical joint, or the axis is zero / not finite.
     BadAxis {
         /// Joint index.
@@ -585,6 +593,10 @@ impl fmt::Display for TrackerError {
                     "joint {joint}: not a hinge, or the axis is zero or not finite"
                 )
             }
+            Self::JointStarted { joint } => write!(
+                f,
+                "joint {joint}: has already started; start angles are declared before its first samples"
+            ),
         }
     }
 }
@@ -663,6 +675,11 @@ struct JointState {
     ready: bool,
     /// The relation was declared (not derived from the start pose).
     declared: bool,
+    /// Declared angles of the start pose ([`Tracker::set_start_angles`]): a hinge's angle there
+    /// (rad) and a spherical joint's rotation there, both applied where the start pose is
+    /// taken as the zero pose (0 and the identity when none were declared).
+    start_angle_rad: f32,
+    start_rot: UnitQuaternion<f32>,
     /// Calibrated parent-side hinge axis (parent segment frame), kept over re-initialisations.
     axis_parent: Option<Vector3<f32>>,
     /// Fused: the constrained estimator's latest hinge angle (rad, same zero as the
@@ -878,6 +895,8 @@ impl Tracker {
             estimator: None,
             ready: false,
             declared: false,
+            start_angle_rad: 0.0,
+            start_rot: UnitQuaternion::identity(),
             axis_parent: None,
             constrained_angle_rad: f32::NAN,
             constrained_ok: false,
@@ -1208,10 +1227,7 @@ impl Tracker {
             {
                 continue;
             }
-            let q_pc = sp.own.q_pc.inverse() * sc.own.q_pc;
-            let up_child = sc.own.q_pc.inverse_transform_vector(&Vector3::z());
-            self.set_relation(j, q_pc, 0.0);
-            self.align_zero_with_gravity(j, &q_pc, &up_child);
+            self.take_start_relation(j);
             if self.joints[j].active.uses_filters() {
                 self.build_estimator(j);
             }
@@ -1314,19 +1330,34 @@ impl Tracker {
             return false;
         }
         if !self.joints[j].declared && matches!(self.cfg.start, StartPose::Gravity { .. }) {
-            // R_pc(0) = R_p(0)ᵀ·R_c(0) from the levelled sensors (their own gravity-levelled
-            // orientations: a root's filter may not have converged yet — a z-down module's
-            // filter starts 180° off); hinge angle 0 here.
-            let q_pc = self.sensors[p].own.q_pc.inverse() * self.sensors[c].own.q_pc;
-            self.set_relation(j, q_pc, 0.0);
-            let up_child = self.sensors[c]
-                .own
-                .q_pc
-                .inverse_transform_vector(&Vector3::z());
-            self.align_zero_with_gravity(j, &q_pc, &up_child);
+            self.take_start_relation(j);
         }
         self.make_ready(j);
         true
+    }
+
+    /// The gravity start of joint `j`: `R_pc(0) = R_p(0)ᵀ·R_c(0)` from the levelled sensors
+    /// (their own gravity-levelled orientations: a root's filter may not have converged yet — a
+    /// z-down module's filter starts 180° off) is the zero pose, or, for a hinge whose start
+    /// angle was declared, the pose at that angle (the rotation stays; only the angle's origin
+    /// moves, as in [`Tracker::set_joint_angles`]).
+    fn take_start_relation(&mut self, j: usize) {
+        let (p, c) = {
+            let joint = &self.chain.joints()[j];
+            (joint.parent, joint.child)
+        };
+        let q_pc = self.sensors[p].own.q_pc.inverse() * self.sensors[c].own.q_pc;
+        let up_child = self.sensors[c]
+            .own
+            .q_pc
+            .inverse_transform_vector(&Vector3::z());
+        self.set_relation(j, q_pc, 0.0);
+        self.align_zero_with_gravity(j, &q_pc, &up_child);
+        let start = self.joints[j].start_angle_rad;
+        if start != 0.0 && matches!(self.chain.joints()[j].kind, Kind::Hinge { axis: Some(_) }) {
+            let rel = self.joints[j].rel;
+            self.set_relation(j, rel, start);
+        }
     }
 
     /// Gravity start of a hinge with calibrated axes on both sides: the zero pose maps the child
@@ -1957,6 +1988,52 @@ impl Tracker {
         Ok(())
     }
 
+    /// Declares joint `joint`'s angles at the start pose, where a gravity start
+    /// ([`StartPose::Gravity`]) otherwise puts the zero (a robot arm that starts in a home pose
+    /// other than its zero pose, a knee that starts flexed): a hinge's angle then reads
+    /// `angle_rad` there, and a spherical joint's rotation `Rz(yaw)·Ry(pitch)·Rx(roll)` there,
+    /// its angles those of that rotation followed by the rotation since. Only the angles'
+    /// origin moves, not the estimated rotations (sensor orientations and poses are unchanged).
+    /// Kept across the restart in the start rest (`settle_window_s`); a hinge whose axis is
+    /// set later reads its angle from the same origin. Declare it before the joint starts
+    /// (before its sensors' first samples): [`TrackerError::JointStarted`] after. No effect
+    /// with [`StartPose::Identity`] or a declared relation, whose angles are those of `R_pc`
+    /// itself.
+    pub fn set_start_angles(
+        &mut self,
+        joint: usize,
+        angles: JointAngles,
+    ) -> Result<(), TrackerError> {
+        self.check_joint(joint)?;
+        let bad = TrackerError::AnglesDoNotFit { joint };
+        let kind = self.chain.joints()[joint].kind;
+        let st = &mut self.joints[joint];
+        if st.ready {
+            return Err(TrackerError::JointStarted { joint });
+        }
+        match (kind, angles) {
+            (Kind::Hinge { axis }, JointAngles::Hinge { angle_rad }) if angle_rad.is_finite() => {
+                st.start_angle_rad = angle_rad;
+                if axis.is_some() && matches!(self.cfg.start, StartPose::Gravity { .. }) {
+                    // Until it starts, the joint holds its start value: the declared one.
+                    self.set_relation(joint, UnitQuaternion::identity(), angle_rad);
+                }
+            }
+            (
+                Kind::Spherical,
+                JointAngles::Spherical {
+                    roll_rad,
+                    pitch_rad,
+                    yaw_rad,
+                },
+            ) if roll_rad.is_finite() && pitch_rad.is_finite() && yaw_rad.is_finite() => {
+                st.start_rot = from_euler_zyx(roll_rad, pitch_rad, yaw_rad);
+            }
+            _ => return Err(bad),
+        }
+        Ok(())
+    }
+
     /// Sets (or replaces) hinge `joint`'s axis, unit or not, in the child segment frame — e.g.
     /// from [`crate::calib::hinge`] (`mount_child · axis_child_sensor`). The joint keeps its
     /// current rotation and zero pose; the angle becomes the twist about the new axis, and the
@@ -1993,6 +2070,8 @@ impl Tracker {
             }
         };
         let bad = TrackerError::BadAxis { joint };
+        let axis_was_unknown =
+            matches!(self.chain.joints()[joint].kind, Kind::Hinge { axis: None });
         self.chain.set_hinge_axis(joint, axis).map_err(|_| bad)?;
         let spec = &self.chain.joints()[joint];
         let Kind::Hinge { axis: Some(a) } = spec.kind else {
@@ -2005,7 +2084,11 @@ impl Tracker {
         let (p, c) = (spec.parent, spec.child);
         let cur = self.joint_rotation_now(joint);
         let st = &self.joints[joint];
-        let angle = twist_angle(&(st.q_zero.inverse() * cur), &a);
+        let mut angle = twist_angle(&(st.q_zero.inverse() * cur), &a);
+        if axis_was_unknown && !st.declared && matches!(self.cfg.start, StartPose::Gravity { .. }) {
+            // The zero pose was the start pose, which has the declared start angle.
+            angle += st.start_angle_rad;
+        }
         let was_ready = st.ready;
         if active.needs_filters() {
             self.sensors[p].filtered = true;
@@ -2248,7 +2331,7 @@ impl Tracker {
         if st.declared || !matches!(self.cfg.start, StartPose::Gravity { .. }) {
             *r
         } else {
-            st.q_zero.inverse() * r
+            st.start_rot * st.q_zero.inverse() * r
         }
     }
 

@@ -12,6 +12,11 @@
 //!   one body rate ([`imu_core::tracker::Tracker::set_rigid_group`]), which is how two 2-axis
 //!   modules on one link give a 3-D rate (the thesis's experiments 6–7). Relations chain into
 //!   groups (`b` with `a`, `c` with `b` = one group `a, b, c`).
+//! - `[[joint]] start_deg = A` (hinge) or `start_deg = [ROLL, PITCH, YAW]` (spherical, Z-Y-X) —
+//!   the joint's angles at the start of the recording, in degrees, for a chain that does not
+//!   start in its zero pose (a robot arm in its home pose, a knee that starts flexed). Without
+//!   it the start pose is the zero pose. Only the angles' origin moves: orientations and poses
+//!   are the same ([`imu_core::tracker::Tracker::set_start_angles`]).
 //!
 //! Unknown keys are errors (a misspelt `snesor` would otherwise be silently ignored). Every error
 //! names the file, the line and the key, e.g. `arm.toml:7: key 'joint[0].kind': ...`.
@@ -21,6 +26,7 @@ use std::path::{Path, PathBuf};
 use imu_core::chain::{
     ChainBuilder, ChainError, ChainSpec, JointDef, JointKind, JointMethod, SegmentDef,
 };
+use imu_core::tracker::JointAngles;
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -56,6 +62,8 @@ struct JointToml {
     kind: Spanned<String>,
     axis: Option<[f32; 3]>,
     method: Option<Spanned<String>>,
+    /// One angle (hinge) or three (spherical), checked in [`parse_chain`] for clear messages.
+    start_deg: Option<Spanned<toml::Value>>,
 }
 
 /// A parsed chain file.
@@ -72,6 +80,8 @@ pub struct LoadedChain {
     /// Groups of segments that are one rigid body (from `rigid_with`), each sorted, at least two
     /// segments, disjoint.
     pub rigid_groups: Vec<Vec<usize>>,
+    /// Per joint: its angles at the start, from `start_deg` (radians here), if given.
+    pub start_angles: Vec<Option<JointAngles>>,
 }
 
 impl LoadedChain {
@@ -88,6 +98,7 @@ impl LoadedChain {
             text: String::new(),
             modules: vec![None; sensors.len()],
             rigid_groups: Vec::new(),
+            start_angles: Vec::new(),
         })
     }
 
@@ -174,6 +185,7 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
         toml_err(line, key, e.to_string())
     };
     let mut modules = Vec::new();
+    let mut start_angles = Vec::new();
     for (i, seg) in file.segment.iter().enumerate() {
         let s = seg.get_ref();
         if let Some(m) = s.module {
@@ -237,6 +249,53 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
             })?),
             None => None,
         };
+        start_angles.push(match &jt.start_deg {
+            None => None,
+            Some(start) => {
+                let err = |message: String| {
+                    toml_err(
+                        Some(line_of(text, start.span().start)),
+                        format!("joint[{i}].start_deg"),
+                        message,
+                    )
+                };
+                let number = |v: &toml::Value| match v {
+                    toml::Value::Float(a) => Some(*a),
+                    toml::Value::Integer(a) => Some(*a as f64),
+                    _ => None,
+                };
+                let degrees: Option<Vec<f64>> = match start.get_ref() {
+                    toml::Value::Array(items) => items.iter().map(number).collect(),
+                    one => number(one).map(|a| vec![a]),
+                };
+                let degrees = degrees.ok_or_else(|| {
+                    err("not degrees: a number for a hinge, [roll, pitch, yaw] for a spherical joint".into())
+                })?;
+                if !degrees.iter().all(|a| a.is_finite()) {
+                    return Err(err("the angles must be finite".into()));
+                }
+                let rad = |k: usize| degrees[k].to_radians() as f32;
+                Some(match (kind, degrees.len()) {
+                    (JointKind::Hinge { .. }, 1) => JointAngles::Hinge { angle_rad: rad(0) },
+                    (JointKind::Spherical, 3) => JointAngles::Spherical {
+                        roll_rad: rad(0),
+                        pitch_rad: rad(1),
+                        yaw_rad: rad(2),
+                    },
+                    (JointKind::Hinge { .. }, _) => {
+                        return Err(err(
+                            "a hinge starts at one angle (start_deg = 30.0), not three".into(),
+                        ));
+                    }
+                    (JointKind::Spherical, _) => {
+                        return Err(err(
+                            "a spherical joint starts at three angles, [roll, pitch, yaw] in degrees"
+                                .into(),
+                        ));
+                    }
+                })
+            }
+        });
         let def = JointDef {
             name: &jt.name,
             parent: &jt.parent,
@@ -296,6 +355,7 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
         text: text.to_string(),
         modules,
         rigid_groups,
+        start_angles,
     })
 }
 
@@ -433,6 +493,61 @@ axis = [1.0, 0.0, 0.0]
         assert_eq!(
             e,
             "c.toml: segment 'forearm' uses sensor 'seg3', which the recording lacks (it has: seg2, x)"
+        );
+    }
+
+    #[test]
+    fn start_angles_are_read_in_degrees_and_checked_against_the_joint_kind() {
+        let with = |start: &str| {
+            GOOD.replace(
+                "axis = [1.0, 0.0, 0.0]",
+                &format!("axis = [1.0, 0.0, 0.0]\nstart_deg = {start}"),
+            )
+        };
+        let c = parse_chain(Path::new("c.toml"), GOOD).unwrap();
+        assert_eq!(c.start_angles, vec![None]);
+        for text in ["-90", "-90.0"] {
+            let c = parse_chain(Path::new("c.toml"), &with(text)).unwrap();
+            assert_eq!(
+                c.start_angles,
+                vec![Some(JointAngles::Hinge {
+                    angle_rad: (-90f64).to_radians() as f32
+                })],
+                "{text}"
+            );
+        }
+        let spherical = with("[10.0, -20, 30.0]").replace(
+            "kind = \"hinge\"\naxis = [1.0, 0.0, 0.0]",
+            "kind = \"spherical\"",
+        );
+        let c = parse_chain(Path::new("c.toml"), &spherical).unwrap();
+        assert_eq!(
+            c.start_angles,
+            vec![Some(JointAngles::Spherical {
+                roll_rad: 10f64.to_radians() as f32,
+                pitch_rad: (-20f64).to_radians() as f32,
+                yaw_rad: 30f64.to_radians() as f32,
+            })]
+        );
+        let e = err(&with("[1.0, 2.0, 3.0]"));
+        assert!(
+            e.starts_with("c.toml:19: key 'joint[0].start_deg'") && e.contains("one angle"),
+            "{e}"
+        );
+        let e = err(&spherical.replace("[10.0, -20, 30.0]", "45.0"));
+        assert!(
+            e.contains("key 'joint[0].start_deg'") && e.contains("three angles"),
+            "{e}"
+        );
+        let e = err(&with("nan"));
+        assert!(
+            e.contains("key 'joint[0].start_deg'") && e.contains("finite"),
+            "{e}"
+        );
+        let e = err(&with("\"-90\""));
+        assert!(
+            e.contains("c.toml:19") && e.contains("start_deg") && e.contains("not degrees"),
+            "{e}"
         );
     }
 

@@ -1019,6 +1019,16 @@ impl Session {
                 message: e.to_string(),
             })?;
         }
+        for (j, start) in self.chain.start_angles.iter().enumerate() {
+            if let Some(angles) = start {
+                tracker
+                    .set_start_angles(j, *angles)
+                    .map_err(|e| Error::Core {
+                        origin: format!("{}: joint[{j}].start_deg", self.chain.path.display()),
+                        message: e.to_string(),
+                    })?;
+            }
+        }
         for (seg, &sensor) in self.segment_sensor.iter().enumerate() {
             self.sensors[sensor].tracker_index = Some(seg);
             // A part's absent gyro axis (the LPR503AL's z) is no dropout for its filter.
@@ -2138,6 +2148,7 @@ pub fn apply_calibration(chain: &LoadedChain, cal: &CalibrationFile) -> Result<L
         text: chain.text.clone(),
         modules: chain.modules.clone(),
         rigid_groups: chain.rigid_groups.clone(),
+        start_angles: chain.start_angles.clone(),
     })
 }
 
