@@ -261,11 +261,21 @@ fn online_fit_at_s(stderr: &str) -> f64 {
 /// 9D total RMSE (degrees) of `est` against `input`'s `gt.imu` over the rows whose `t` is at
 /// least `from_s` after the first row's.
 fn total_deg_from(input: &real_common::Table, est: &real_common::Table, from_s: f64) -> f64 {
+    total_deg_between(input, est, from_s, f64::INFINITY)
+}
+
+/// [`total_deg_from`] over the rows from `from_s` up to `to_s` after the first row.
+fn total_deg_between(
+    input: &real_common::Table,
+    est: &real_common::Table,
+    from_s: f64,
+    to_s: f64,
+) -> f64 {
     real_common::assert_same_rows(input, est);
     let t = input.column("t");
     let mut errs = Vec::new();
     for i in 0..t.len() {
-        if t[i] - t[0] < from_s {
+        if !(from_s..to_s).contains(&(t[i] - t[0])) {
             continue;
         }
         if let (Some(g), Some(e)) = (input.quat("gt.imu", i), est.quat("imu", i)) {
@@ -347,8 +357,10 @@ fn live_calibration_corrects_a_distorted_stream_from_the_moment_it_is_accepted()
 /// gave 9D total RMSE 2.04 / 3.20 / 3.46 / 1.42 / 4.63° against 1.82 / 3.99 / 4.06 / 1.56 /
 /// 2.08° uncorrected). So the excerpt's estimates are those without calibration, to the bit;
 /// distorted, it is calibrated within its 24 s and gets close to the undistorted estimates.
-/// Measured when written: distorted, live, from 16 s on: 2.1° (whole-file fit 1.2°,
-/// uncorrected 55.5°).
+/// Measured: distorted, live, from 16 s on: 1.50° (whole-file fit 1.2°, uncorrected 55.5°),
+/// and 3.47° over the 2 s after the fit. Before the heading took the fit's last 10 s of
+/// corrected readings at once (`MagReference`), it was averaged afresh from the readings after
+/// the fit: 2.09° and 4.86°.
 #[test]
 fn live_calibration_leaves_a_calibrated_magnetometer_alone_and_fixes_a_distorted_one() {
     let dir = tmp("mag-online-real");
@@ -371,10 +383,13 @@ fn live_calibration_leaves_a_calibrated_magnetometer_alone_and_fixes_a_distorted
     let at_s = online_fit_at_s(&err);
     assert!(at_s <= 15.0, "calibrated at {at_s} s:\n{err}");
     let e = total_deg_from(&input, &online, 16.0);
+    let e_after = total_deg_between(&input, &online, at_s, at_s + 2.0);
     eprintln!(
-        "BROAD 06 excerpt distorted, calibrated live at {at_s:.1} s: 9D total RMSE from 16 s {e:.2}°"
+        "BROAD 06 excerpt distorted, calibrated live at {at_s:.1} s: 9D total RMSE over the 2 s \
+         after {e_after:.2}°, from 16 s {e:.2}°"
     );
-    assert!(e < 3.0, "{e:.2}°");
+    assert!(e < 1.8, "{e:.2}°");
+    assert!(e_after < 4.0, "{e_after:.2}° over the 2 s after the fit");
 }
 
 /// `imu9-tumble` (a consumer-grade magnetometer, 25 µT hard iron and 5 % soft iron, turned every

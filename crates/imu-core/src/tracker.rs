@@ -225,7 +225,7 @@ use crate::differential::{
 use crate::fk::{self, FkError, Pose};
 use crate::gravity::{GravityGate, tilt_from_gravity};
 use crate::joint::{self, JointEstimator, JointParams};
-use crate::orientation::{OriFilter, OriOutput, OriParams};
+use crate::orientation::{MagReference, OriFilter, OriOutput, OriParams};
 use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2, SampleFlags};
 
 /// How the tracker sets each sensor's orientation before integrating.
@@ -2370,13 +2370,14 @@ impl Tracker {
     /// Sensor `i`'s magnetometer calibration changed (its samples from now on are corrected
     /// differently): its orientation filter forgets the magnetic reference learnt on the old
     /// correction and takes its heading from the next reading
-    /// ([`OriFilter::restart_mag_reference`]). The 6D orientation, the bias and the joints keep
-    /// their state. Returns whether the sensor runs a filter.
-    pub fn restart_mag_reference(&mut self, i: usize) -> bool {
+    /// ([`OriFilter::restart_mag_reference`]), or from `from`, what recent corrected readings
+    /// said of the field. The 6D orientation, the bias and the joints keep their state. Returns
+    /// whether the sensor runs a filter.
+    pub fn restart_mag_reference(&mut self, i: usize, from: Option<&MagReference>) -> bool {
         if i >= self.sensor_count() || !self.sensors[i].filtered {
             return false;
         }
-        self.sensors[i].filter.restart_mag_reference();
+        self.sensors[i].filter.restart_mag_reference(from);
         true
     }
 

@@ -5,7 +5,7 @@
 mod ori_common;
 
 use imu_core::SampleFlags;
-use imu_core::orientation::{OriFilter, OriOutput, OriParams};
+use imu_core::orientation::{MagReference, OriFilter, OriOutput, OriParams};
 use ori_common::*;
 
 fn run(params: OriParams, steps: &[Step]) -> Vec<OriOutput> {
@@ -234,6 +234,71 @@ fn rejects_a_magnetic_disturbance() {
     };
     let naive = total_errors_9d(&steps, &run(params, &steps));
     assert!(max_over(&steps, &naive, 10.0, 70.0) > 3.0 * worst.max(1.0));
+}
+
+/// A magnetometer whose correction changes mid-stream (a live calibration): restarting the
+/// magnetic reference from what recent corrected readings said of the field gives the heading
+/// at once and counts the field as undisturbed; without it the heading is averaged afresh from
+/// the next readings, while the field's reference is learnt again (disturbed meanwhile).
+#[test]
+fn a_restarted_magnetic_reference_takes_the_recent_fields_heading_at_once() {
+    let sim = Sim {
+        seed: 9,
+        ..Sim::default()
+    };
+    let steps = simulate(&sim, 40.0, rich_motion(0.5), none, none);
+    let mut f = OriFilter::new(OriParams::default());
+    let mut outs: Vec<OriOutput> = steps[..2000].iter().map(|s| f.update(&s.sample)).collect();
+    let converged = outs.last().unwrap().heading_offset_rad;
+    let tot = total_errors_9d(&steps[..2000], &outs);
+    assert!(max_over(&steps, &tot, 15.0, 20.0) < 2.0);
+    // The fields of the last second in the 6D world frame, as a live calibration sees them.
+    let fields: Vec<[f32; 3]> = steps[1900..2000]
+        .iter()
+        .zip(&outs[1900..2000])
+        .map(|(s, o)| {
+            let q: [f64; 4] = core::array::from_fn(|i| f64::from(o.quat_6d[i]));
+            let m: [f64; 3] = core::array::from_fn(|i| f64::from(s.sample.mag[i]));
+            let w = rotate(&q, &m);
+            core::array::from_fn(|i| w[i] as f32)
+        })
+        .collect();
+    let reference = MagReference::from_world_fields(fields).expect("a field");
+    let d = (reference.heading_offset_rad - converged).abs();
+    assert!(
+        d < 0.02,
+        "the fields' heading {} vs the filter's {converged}",
+        reference.heading_offset_rad
+    );
+
+    let mut restarted = f;
+    restarted.restart_mag_reference(Some(&reference));
+    let mut afresh = f;
+    afresh.restart_mag_reference(None);
+    let next = &steps[2000].sample;
+    let (a, b) = (restarted.update(next), afresh.update(next));
+    assert!(a.mag_seen && !a.mag_disturbed, "{a:?}");
+    assert!((a.heading_offset_rad - reference.heading_offset_rad).abs() < 1e-3);
+    assert!(
+        b.mag_disturbed,
+        "afresh, the field is new to the filter: {b:?}"
+    );
+    // Both end where the filter was: the restart changes how, not where, it converges.
+    for s in &steps[2001..] {
+        outs.push(restarted.update(&s.sample));
+    }
+    let tot = total_errors_9d(&steps, &outs);
+    assert!(max_over(&steps, &tot, 20.0, 40.0) < 2.0);
+
+    // The circular mean: headings either side of ±180° average to 180°, not 0.
+    let r = MagReference::from_world_fields([[0.01, -0.2, -0.4], [-0.01, -0.2, -0.4]]).unwrap();
+    assert!(
+        (r.heading_offset_rad.abs() - core::f32::consts::PI).abs() < 1e-5,
+        "{r:?}"
+    );
+    assert!((r.dip_rad - (0.4f32).atan2((0.2f32 * 0.2 + 0.0001).sqrt())).abs() < 1e-5);
+    assert!(MagReference::from_world_fields([]).is_none());
+    assert!(MagReference::from_world_fields([[0.0, 0.0, -0.4]]).is_none());
 }
 
 #[test]

@@ -48,6 +48,7 @@ use imu_core::calib::hinge::{
 use imu_core::calib::magnetic::{MagCriteria, MagFit, MagModel, fit_trimmed};
 use imu_core::chain::Kind;
 use imu_core::fk::Pose;
+use imu_core::orientation::MagReference;
 use imu_core::pipeline::{ModulePipeline, PipelineConfig, TimeUnwrapper};
 use imu_core::tracker::{JointAngles, Tracker, TrackerConfig};
 use imu_core::{ImuSample, SampleFlags};
@@ -122,8 +123,11 @@ pub struct SessionConfig {
 /// 1.82 / 3.99 / 4.06 / 1.56 / 2.08° uncorrected), so those are left alone. The first fit used
 /// corrects the sensor's readings from its next sample on
 /// ([`ModulePipeline::set_mag_calibration`]) and its orientation filter takes the heading
-/// from the corrected field afresh ([`Tracker::restart_mag_reference`]): the heading jumps
-/// once, to the better one. Later fits replace it when they fit the ellipsoid where it fitted
+/// from the corrected field ([`Tracker::restart_mag_reference`]): from the mean heading, norm
+/// and dip the fit makes of the last [`MAG_HANDOVER_S`] of readings, each rotated with the
+/// filter's 6D orientation of its time, so the heading jumps once, to the better one (averaged
+/// afresh from the readings after the fit, while the sensor may be turning fast, the distorted
+/// BROAD 06 excerpt's first 2 s after the fit had 4.86° RMSE instead of 3.47°). Later fits replace it when they fit the ellipsoid where it fitted
 /// the sphere, or when the readings' spread has grown by 0.05 (without a restart: the field
 /// moves a little), until an ellipsoid fit to a spread of 0.6 (most of the sphere) ends the
 /// calibration. Each fit used goes to [`Session::drain_notes`], to the MCAP output as a
@@ -212,7 +216,21 @@ struct MagOnlineState {
     last_refusal: Option<Option<std::mem::Discriminant<CalibError>>>,
     /// The live fit in use and the inverse of its soft-iron matrix.
     current: Option<(MagFit, [[f32; 3]; 3])>,
+    /// Until the first fit: the last [`MAG_HANDOVER_S`] of readings (as from the sensor) with
+    /// the filter's 6D orientation then, `(t_us, reading, q6)`, one per
+    /// [`MAG_HANDOVER_EVERY_US`] at most — what the fit's corrected field looked like just
+    /// before it, so the heading starts from their mean (`MagReference`).
+    recent: std::collections::VecDeque<(u64, [f32; 3], [f32; 4])>,
 }
+
+/// Seconds of readings (with the orientation) before a first live fit that give its filter
+/// the corrected field's heading, norm and dip at once. On the distorted BROAD 06 excerpt
+/// (fit at 10 s) 2 / 4 / 10 s gave 4.57 / 4.35 / 3.47° over the 2 s after the fit; on
+/// `imu9-random` (fit at 30 s) 20 s gave no more than 10.
+pub const MAG_HANDOVER_S: f64 = 10.0;
+
+/// Least time between two of those readings (50 Hz at most: 500 per sensor).
+const MAG_HANDOVER_EVERY_US: u64 = 20_000;
 
 /// A refit replaces the live fit in use when it fits the ellipsoid where that one fitted only
 /// the sphere, or when the readings' spread has grown by this much.
@@ -1239,6 +1257,7 @@ impl Session {
     /// while the stream runs (e.g. a guided calibration). [`MagOnline`] then leaves the sensor
     /// alone: the front end's fit stands.
     pub fn apply_mag_fit(&mut self, sensor: usize, fit: &MagFit) {
+        let from = self.recent_mag_reference(sensor, fit);
         if let Some(online) = self.mag_online.get_mut(sensor) {
             *online = MagOnlineState {
                 done: true,
@@ -1249,20 +1268,43 @@ impl Session {
                 .resize_with(sensor + 1, MagOnlineState::default);
             self.mag_online[sensor].done = true;
         }
-        self.set_sensor_mag(sensor, fit, true);
+        self.set_sensor_mag(sensor, fit, Some(from));
     }
 
     /// `sensor`'s magnetometer corrected by `fit` from its next sample on; with `restart`, its
-    /// filter's heading restarts from the corrected field.
-    fn set_sensor_mag(&mut self, sensor: usize, fit: &MagFit, restart: bool) {
+    /// filter's heading restarts from the corrected field: from the given reference of recent
+    /// readings when there is one, else from the next readings.
+    fn set_sensor_mag(
+        &mut self,
+        sensor: usize,
+        fit: &MagFit,
+        restart: Option<Option<MagReference>>,
+    ) {
         let Some(st) = self.sensors.get_mut(sensor) else {
             return;
         };
         st.pipeline
             .set_mag_calibration(fit.hard_iron, fit.soft_iron);
-        if let (true, Some(ti), Some(tr)) = (restart, st.tracker_index, self.tracker.as_mut()) {
-            tr.restart_mag_reference(ti);
+        if let (Some(from), Some(ti), Some(tr)) = (restart, st.tracker_index, self.tracker.as_mut())
+        {
+            tr.restart_mag_reference(ti, from.as_ref());
         }
+    }
+
+    /// What `fit` makes of `sensor`'s readings of the last [`MAG_HANDOVER_S`] (live
+    /// calibration only): their mean heading offset, norm and dip in the filter's 6D world
+    /// frame. `None` with fewer than 10 readings over less than a second.
+    fn recent_mag_reference(&self, sensor: usize, fit: &MagFit) -> Option<MagReference> {
+        let recent = &self.mag_online.get(sensor)?.recent;
+        let (first, last) = (recent.front()?.0, recent.back()?.0);
+        if recent.len() < 10 || last - first < 1_000_000 {
+            return None;
+        }
+        MagReference::from_world_fields(
+            recent
+                .iter()
+                .map(|(_, m, q6)| imu_core::orientation::quat::rotate(q6, &fit.apply(*m))),
+        )
     }
 
     /// [`MagOnline`]: keeps `sensor`'s new clean reading (as it came from the sensor, before a
@@ -1306,6 +1348,25 @@ impl Session {
             None => mag,
         };
         st.readings.push(raw);
+        if st.current.is_none() {
+            let q6 = self.sensors[sensor]
+                .tracker_index
+                .and_then(|ti| self.tracker.as_ref()?.filter_output(ti))
+                .map(|o| o.quat_6d);
+            if let Some(q6) = q6 {
+                if st
+                    .recent
+                    .back()
+                    .is_none_or(|(t, ..)| t_us >= t + MAG_HANDOVER_EVERY_US)
+                {
+                    st.recent.push_back((t_us, raw, q6));
+                }
+                let keep_from = t_us.saturating_sub((MAG_HANDOVER_S * 1e6) as u64);
+                while st.recent.front().is_some_and(|(t, ..)| *t < keep_from) {
+                    st.recent.pop_front();
+                }
+            }
+        }
         if t_us < st.next_try_us {
             return Ok(());
         }
@@ -1342,6 +1403,9 @@ impl Session {
                     return Ok(());
                 };
                 let readings = st.readings.values.len();
+                let from = (!calibrated).then(|| self.recent_mag_reference(sensor, &fit));
+                let st = &mut self.mag_online[sensor];
+                st.recent.clear();
                 st.current = Some((fit, w_inv));
                 let complete = fit.model == MagModel::HardAndSoftIron
                     && fit.spread >= MAG_ONLINE_COMPLETE_SPREAD;
@@ -1354,7 +1418,7 @@ impl Session {
                 // The first fit turns the field the filter knows into another one: its
                 // heading restarts from the corrected field. A refinement moves it a little,
                 // which the filter follows by itself.
-                self.set_sensor_mag(sensor, &fit, !calibrated);
+                self.set_sensor_mag(sensor, &fit, from);
                 let done = OnlineMagFit {
                     sensor: name,
                     t_s,

@@ -301,6 +301,59 @@ struct OriState {
     mag: MagState,
 }
 
+/// The magnetic field as recent readings show it, to restart a filter's magnetic reference
+/// from ([`OriFilter::restart_mag_reference`]), e.g. averaged over the readings a live
+/// calibration was fitted on, each corrected and rotated into the filter's 6D world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagReference {
+    /// Heading offset from the 6D world frame to the magnetic one (rad): the angle of the
+    /// horizontal field from +y towards +x, which [`OriOutput::heading_offset_rad`] converges
+    /// to.
+    pub heading_offset_rad: f32,
+    /// Field magnitude, in the readings' unit.
+    pub norm: f32,
+    /// Dip angle (rad, positive below the horizon).
+    pub dip_rad: f32,
+}
+
+impl MagReference {
+    /// The circular mean heading offset and the mean norm and dip of `fields`, each a corrected
+    /// field already rotated into the 6D world frame (z up). `None` for no usable field (zero,
+    /// not finite, or horizontal parts that cancel).
+    pub fn from_world_fields(fields: impl IntoIterator<Item = [f32; 3]>) -> Option<Self> {
+        let (mut s, mut c, mut norm, mut dip, mut n) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0u32);
+        for me in fields {
+            let h = quat::sqrt(me[0] * me[0] + me[1] * me[1]);
+            let len = quat::sqrt(quat::norm2(&me));
+            if !(h > 0.0 && len.is_finite()) {
+                continue;
+            }
+            s += me[0] / h;
+            c += me[1] / h;
+            norm += len;
+            dip += -libm::atan2f(me[2], h);
+            n += 1;
+        }
+        if n == 0 || s * s + c * c < 1e-12 {
+            return None;
+        }
+        let k = 1.0 / n as f32;
+        let r = Self {
+            heading_offset_rad: libm::atan2f(s, c),
+            norm: norm * k,
+            dip_rad: dip * k,
+        };
+        r.is_valid().then_some(r)
+    }
+
+    fn is_valid(&self) -> bool {
+        self.heading_offset_rad.is_finite()
+            && self.norm.is_finite()
+            && self.norm > 0.0
+            && self.dip_rad.is_finite()
+    }
+}
+
 /// What the filter has learnt about the magnetic field, all of which
 /// [`OriFilter::restart_mag_reference`] forgets.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -473,8 +526,31 @@ impl OriFilter {
     /// the corrected field differs from the one the reference was learnt on, and would
     /// otherwise count as a disturbance (readings ignored for up to
     /// [`OriParams::mag_max_rejection_s`]) before it became the new reference.
-    pub fn restart_mag_reference(&mut self) {
+    ///
+    /// With `from`, what recent readings said of the corrected field (e.g. the window a live
+    /// calibration was fitted on): the heading offset, the field's norm and dip are taken from
+    /// it at once, the field counts as undisturbed, and the heading goes on at the regular gain
+    /// ([`OriParams::tau_mag_s`]), instead of being averaged afresh from the next readings while
+    /// the sensor may be moving fast.
+    pub fn restart_mag_reference(&mut self, from: Option<&MagReference>) {
         self.state.mag = MagState::new();
+        let Some(r) = from.filter(|r| r.is_valid()) else {
+            return;
+        };
+        let s = &mut self.state;
+        s.mag.mag_seen = true;
+        s.mag.k_mag_init = 0.0;
+        s.mag.mag_norm_dip_lp = [r.norm, r.dip_rad];
+        s.mag.mag_lp_started = true;
+        s.mag.mag_ref_norm = r.norm;
+        s.mag.mag_ref_dip_rad = r.dip_rad;
+        s.mag.mag_cand_norm = r.norm;
+        s.mag.mag_cand_dip_rad = r.dip_rad;
+        s.mag.mag_disturbed = false;
+        s.mag.mag_undisturbed_t_s = self.params.mag_min_undisturbed_s;
+        s.heading_rad = quat::wrap_pi(r.heading_offset_rad);
+        let h = 0.5 * s.heading_rad;
+        s.heading_cs = [libm::cosf(h), libm::sinf(h)];
     }
 
     /// Feeds one sample and returns the updated estimate. Never panics; a non-finite or saturated

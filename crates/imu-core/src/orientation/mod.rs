@@ -26,5 +26,5 @@ mod filter;
 mod params;
 pub mod quat;
 
-pub use filter::{OriFilter, OriOutput};
+pub use filter::{MagReference, OriFilter, OriOutput};
 pub use params::OriParams;
