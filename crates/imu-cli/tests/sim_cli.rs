@@ -387,6 +387,19 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
         for (q, rmse) in incl {
             assert!(*rmse < incl_max, "{scenario}: {q} RMSE {rmse}°\n{stdout}");
         }
+        // 6-axis modules: the heading has no reference, so the table removes one constant
+        // heading offset from their totals (BROAD's 6D) and says so; the raw heading of a
+        // simulated world was 89–117° on fanuc-exp6.
+        assert!(
+            stdout.contains("no magnetometer, so no heading reference"),
+            "{scenario}: {stdout}"
+        );
+        for (q, rmse) in rows.iter().filter(|(q, _)| q.ends_with(" total")) {
+            assert!(
+                *rmse < incl_max + 1.5,
+                "{scenario}: {q} RMSE {rmse}°\n{stdout}"
+            );
+        }
     }
 }
 
@@ -415,4 +428,6 @@ fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
         .map(|(_, v)| *v)
         .unwrap_or_else(|| panic!("no total row in:\n{stdout}"));
     assert!(total < 10.0, "total RMSE {total}°\n{stdout}");
+    // A 9-axis module is scored as it is: its heading has the magnetometer's reference.
+    assert!(!stdout.contains("no magnetometer"), "{stdout}");
 }

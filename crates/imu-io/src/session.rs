@@ -255,11 +255,11 @@ fn mat3_inverse(m: &[[f32; 3]; 3]) -> Option<[[f32; 3]; 3]> {
 /// it every other one is dropped and only every second one after is kept, and so on.
 pub const MAG_READINGS_MAX: usize = 100_000;
 
-/// Readings kept by [`SessionConfig::collect_mag`], thinned to stay within
-/// [`MAG_READINGS_MAX`].
-#[derive(Debug, Clone, Default)]
-struct MagReadings {
-    values: Vec<[f32; 3]>,
+/// Values of a stream kept evenly thinned to stay within a limit: every one at first, then
+/// every second, fourth, … (first and last kept).
+#[derive(Debug, Clone, PartialEq)]
+struct Thinned<T> {
+    values: Vec<T>,
     /// Most values kept (0: [`MAG_READINGS_MAX`]).
     max: usize,
     /// Keep one reading in `stride`.
@@ -268,8 +268,23 @@ struct MagReadings {
     skipped: u32,
 }
 
-impl MagReadings {
-    fn push(&mut self, m: [f32; 3]) {
+impl<T> Default for Thinned<T> {
+    fn default() -> Self {
+        Self {
+            values: Vec::new(),
+            max: 0,
+            stride: 0,
+            skipped: 0,
+        }
+    }
+}
+
+/// Readings kept by [`SessionConfig::collect_mag`], thinned to stay within
+/// [`MAG_READINGS_MAX`].
+type MagReadings = Thinned<[f32; 3]>;
+
+impl<T> Thinned<T> {
+    fn push(&mut self, m: T) {
         self.stride = self.stride.max(1);
         self.skipped += 1;
         if self.skipped < self.stride {
@@ -575,10 +590,63 @@ pub struct ErrorTable {
     pub joints: Vec<(String, u64, f64)>,
     /// Whether `gt.movement` restricted the scoring.
     pub movement_mask: bool,
+    /// Per entry of `orientation`: whether its sensor has no magnetometer, so that its heading
+    /// has no reference (6D): [`rows`](Self::rows) scores its total and heading after removing
+    /// one constant heading offset, BROAD's 6D definition.
+    pub six_d: Vec<bool>,
+    /// For the 6D entries: their error quaternions `q_est ⊗ q_gt⁻¹`, evenly thinned to at most
+    /// [`ERROR_SAMPLES_6D_MAX`] (the offset is their mean heading error).
+    six_d_errors: Vec<Thinned<[f32; 4]>>,
 }
 
+/// Error quaternions kept per 6D sensor for the heading-offset removal of [`ErrorTable`]
+/// (evenly thinned beyond: its total and heading RMSE are then over that even subset).
+pub const ERROR_SAMPLES_6D_MAX: usize = 50_000;
+
 impl ErrorTable {
-    /// Rows for printing: (quantity, samples, RMSE in degrees).
+    /// The 6D (heading-free) total and heading errors of entry `k`: RMS over its kept error
+    /// quaternions after removing their circular-mean heading error, in radians.
+    fn six_d_rms(&self, k: usize) -> Option<(f64, f64)> {
+        let errs = &self.six_d_errors.get(k)?.values;
+        if errs.is_empty() {
+            return None;
+        }
+        // Mean heading error: each as 2·atan2(z, w) with w ≥ 0, averaged on the circle.
+        let (mut ss, mut cs) = (0.0f64, 0.0f64);
+        for q in errs {
+            let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
+            let h = 2.0 * (sign * f64::from(q[3])).atan2(sign * f64::from(q[0]));
+            ss += h.sin();
+            cs += h.cos();
+        }
+        let half = 0.5 * ss.atan2(cs);
+        let (c, s) = (half.cos(), half.sin());
+        let (mut t2, mut h2) = (0.0f64, 0.0f64);
+        for q in errs {
+            let [w, _, _, z] = q.map(f64::from);
+            // w and z of Rz(−offset) ⊗ q_err (its x and y hold the inclination, unchanged).
+            let (w, z) = (c * w + s * z, c * z - s * w);
+            let t = 2.0 * w.abs().min(1.0).acos();
+            let h = 2.0 * (z / w).abs().atan();
+            t2 += t * t;
+            h2 += h * h;
+        }
+        let n = errs.len() as f64;
+        Some(((t2 / n).sqrt(), (h2 / n).sqrt()))
+    }
+
+    /// The 6D entries' names (sensors without magnetometer).
+    pub fn six_d_names(&self) -> Vec<&str> {
+        self.orientation
+            .iter()
+            .zip(&self.six_d)
+            .filter(|(_, six)| **six)
+            .map(|(o, _)| o.0.as_str())
+            .collect()
+    }
+
+    /// Rows for printing: (quantity, samples, RMSE in degrees). A 6D sensor's total and heading
+    /// are after removing one constant heading offset ([`ErrorTable::six_d`]).
     pub fn rows(&self) -> Vec<(String, u64, f64)> {
         let rms = |s: f64, n: u64| {
             if n == 0 {
@@ -588,9 +656,15 @@ impl ErrorTable {
             }
         };
         let mut out = Vec::new();
-        for (name, n, t, h, i) in &self.orientation {
-            out.push((format!("{name} total"), *n, rms(*t, *n)));
-            out.push((format!("{name} heading"), *n, rms(*h, *n)));
+        for (k, (name, n, t, h, i)) in self.orientation.iter().enumerate() {
+            let (total, heading) = match self.six_d.get(k) {
+                Some(true) => self.six_d_rms(k).map_or((f64::NAN, f64::NAN), |(t, h)| {
+                    (t.to_degrees(), h.to_degrees())
+                }),
+                _ => (rms(*t, *n), rms(*h, *n)),
+            };
+            out.push((format!("{name} total"), *n, total));
+            out.push((format!("{name} heading"), *n, heading));
             out.push((format!("{name} inclination"), *n, rms(*i, *n)));
         }
         for (name, n, e) in &self.joints {
@@ -598,6 +672,21 @@ impl ErrorTable {
         }
         out
     }
+}
+
+/// `q_est ⊗ q_gt⁻¹` of two (not necessarily unit) quaternions `[w, x, y, z]`, normalised.
+fn error_quat(q_est: [f32; 4], q_gt: [f32; 4]) -> [f32; 4] {
+    let e = q_est.map(f64::from);
+    let g = q_gt.map(f64::from);
+    // e ⊗ conj(g)
+    let (w, x, y, z) = (
+        e[0] * g[0] + e[1] * g[1] + e[2] * g[2] + e[3] * g[3],
+        -e[0] * g[1] + e[1] * g[0] - e[2] * g[3] + e[3] * g[2],
+        -e[0] * g[2] + e[1] * g[3] + e[2] * g[0] - e[3] * g[1],
+        -e[0] * g[3] - e[1] * g[2] + e[2] * g[1] + e[3] * g[0],
+    );
+    let n = (w * w + x * x + y * y + z * z).sqrt();
+    [w / n, x / n, y / n, z / n].map(|v| v as f32)
 }
 
 /// BROAD error angles (rad) of an estimate against ground truth, both `[w, x, y, z]`:
@@ -1084,10 +1173,20 @@ impl Session {
                 .collect();
             self.errors.movement_mask = layout.movement.is_some();
             for (i, (name, _)) in layout.gt_quats.iter().enumerate() {
-                if self.gt_quat_sensor[i].is_some() {
+                if let Some(seg) = self.gt_quat_sensor[i] {
                     self.errors
                         .orientation
                         .push((name.clone(), 0, 0.0, 0.0, 0.0));
+                    let sensor = self.chain.spec.segments()[seg].sensor.as_str();
+                    let has_mag = layout
+                        .sensors
+                        .iter()
+                        .any(|s| s.name == sensor && s.has_mag());
+                    self.errors.six_d.push(!has_mag);
+                    self.errors.six_d_errors.push(Thinned {
+                        max: ERROR_SAMPLES_6D_MAX,
+                        ..Thinned::default()
+                    });
                 }
             }
             for (i, (name, _)) in layout.gt_joints.iter().enumerate() {
@@ -2000,6 +2099,9 @@ impl Session {
                 continue;
             }
             let (t, h, i) = broad_errors(est, gt);
+            if self.errors.six_d[entry] {
+                self.errors.six_d_errors[entry].push(error_quat(est, gt));
+            }
             let e = &mut self.errors.orientation[entry];
             e.1 += 1;
             e.2 += t * t;
@@ -2224,6 +2326,61 @@ pub fn default_module_name(id: u8) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A sensor without magnetometer is scored as BROAD scores 6D: one constant heading offset
+    /// (here 179.8° ± 0.5°, across the ±180° wrap) is removed before the total and heading
+    /// errors: what remains is the offset's variation (0.5° amplitude, 0.354° RMS) and the
+    /// inclination error (±1° about x).
+    #[test]
+    fn six_d_scoring_removes_one_constant_heading_offset() {
+        use nalgebra::{UnitQuaternion, Vector3};
+        let entry = |six_d: bool| ErrorTable {
+            orientation: vec![("a".into(), 0, 0.0, 0.0, 0.0)],
+            six_d: vec![six_d],
+            six_d_errors: vec![Thinned {
+                max: ERROR_SAMPLES_6D_MAX,
+                ..Thinned::default()
+            }],
+            ..ErrorTable::default()
+        };
+        let (mut six, mut nine) = (entry(true), entry(false));
+        let wxyz = |q: UnitQuaternion<f64>| [q.w as f32, q.i as f32, q.j as f32, q.k as f32];
+        for k in 0..2000 {
+            let t = k as f64 * 0.01;
+            let gt = UnitQuaternion::from_euler_angles(0.3 * t.sin(), 0.2 * t.cos(), 0.5 * t);
+            let offset = (179.8 + 0.5 * (0.7 * t).sin()).to_radians();
+            let tilt = if k % 2 == 0 { 1f64 } else { -1.0 }.to_radians();
+            let est = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), offset)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt)
+                * gt;
+            let (est, gt) = (wxyz(est), wxyz(gt));
+            for table in [&mut six, &mut nine] {
+                let (a, b, c) = broad_errors(est, gt);
+                if table.six_d[0] {
+                    table.six_d_errors[0].push(error_quat(est, gt));
+                }
+                let e = &mut table.orientation[0];
+                e.1 += 1;
+                e.2 += a * a;
+                e.3 += b * b;
+                e.4 += c * c;
+            }
+        }
+        let rows = |t: &ErrorTable| -> Vec<f64> { t.rows().iter().map(|r| r.2).collect() };
+        let (r6, r9) = (rows(&six), rows(&nine));
+        // total, heading, inclination
+        assert!(
+            (r6[2] - 1.0).abs() < 0.01 && (r9[2] - 1.0).abs() < 0.01,
+            "{r6:?} {r9:?}"
+        );
+        let varying = 0.5 / 2f64.sqrt();
+        assert!((r6[1] - varying).abs() < 0.01, "heading {}", r6[1]);
+        let total = (1.0 + varying * varying).sqrt();
+        assert!((r6[0] - total).abs() < 0.01, "total {} vs {total}", r6[0]);
+        assert!(r9[1] > 170.0 && r9[0] > 170.0, "raw {r9:?}");
+        assert_eq!(six.six_d_names(), vec!["a"]);
+        assert!(nine.six_d_names().is_empty());
+    }
 
     /// Beyond the limit the kept readings are thinned evenly: every one of the first, every
     /// second or fourth of the later ones, first and last kept, never more than the limit.

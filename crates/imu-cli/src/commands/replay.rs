@@ -149,6 +149,15 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
     for (q, n, rmse) in t.rows() {
         writeln!(out, "{q:<32} {n:>10} {rmse:>12.3}")?;
     }
+    let six_d = t.six_d_names();
+    if !six_d.is_empty() {
+        writeln!(
+            out,
+            "(no magnetometer, so no heading reference: the total and heading of {} are after \
+             removing one constant heading offset, BROAD's 6D definition)",
+            six_d.join(", ")
+        )?;
+    }
     Ok(())
 }
 
