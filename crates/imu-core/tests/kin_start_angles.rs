@@ -69,6 +69,14 @@ fn run(
     out
 }
 
+/// Two trackers of `spec`, the second with `start` declared for joint 0.
+fn plain_and_declared(spec: &ChainSpec, start: JointAngles) -> (Tracker, Tracker) {
+    let plain = Tracker::new(spec, &TrackerConfig::default()).unwrap();
+    let mut declared = plain.clone();
+    declared.set_start_angles(0, start).unwrap();
+    (plain, declared)
+}
+
 fn hinge(a: JointAngles) -> f64 {
     match a {
         JointAngles::Hinge { angle_rad } => f64::from(angle_rad),
@@ -92,16 +100,12 @@ fn a_declared_hinge_start_angle_moves_only_the_origin() {
         angle: Sine::new(0.0, 0.7, 0.3, 0.0),
     });
     let start = 35.0f64.to_radians();
-    let mut plain = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    let mut declared = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    declared
-        .set_start_angles(
-            0,
-            JointAngles::Hinge {
-                angle_rad: start as f32,
-            },
-        )
-        .unwrap();
+    let (mut plain, mut declared) = plain_and_declared(
+        &spec,
+        JointAngles::Hinge {
+            angle_rad: start as f32,
+        },
+    );
     // Before it starts the joint holds its start value, the declared one.
     assert!((hinge(declared.joint_angles(0).unwrap()) - start).abs() < 1e-6);
     let a = run(&mut plain, &m, |_, _| {});
@@ -132,18 +136,14 @@ fn a_declared_spherical_start_rotation_precedes_the_rotation_since() {
         yaw: Sine::new(0.0, 0.5, 0.1, 0.0),
     });
     let (r0, p0, y0) = (10f64.to_radians(), -20f64.to_radians(), 30f64.to_radians());
-    let mut plain = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    let mut declared = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    declared
-        .set_start_angles(
-            0,
-            JointAngles::Spherical {
-                roll_rad: r0 as f32,
-                pitch_rad: p0 as f32,
-                yaw_rad: y0 as f32,
-            },
-        )
-        .unwrap();
+    let (mut plain, mut declared) = plain_and_declared(
+        &spec,
+        JointAngles::Spherical {
+            roll_rad: r0 as f32,
+            pitch_rad: p0 as f32,
+            yaw_rad: y0 as f32,
+        },
+    );
     let rot = |a: JointAngles| match a {
         JointAngles::Spherical {
             roll_rad,
@@ -184,16 +184,12 @@ fn a_hinge_axis_set_later_reads_from_the_declared_origin() {
             tr.set_hinge_axis(0, [0.0, 1.0, 0.0]).unwrap();
         }
     };
-    let mut plain = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    let mut declared = Tracker::new(&spec, &TrackerConfig::default()).unwrap();
-    declared
-        .set_start_angles(
-            0,
-            JointAngles::Hinge {
-                angle_rad: start as f32,
-            },
-        )
-        .unwrap();
+    let (mut plain, mut declared) = plain_and_declared(
+        &spec,
+        JointAngles::Hinge {
+            angle_rad: start as f32,
+        },
+    );
     let a = run(&mut plain, &m, set_axis);
     let b = run(&mut declared, &m, set_axis);
     let known: Vec<_> = a

@@ -4,21 +4,14 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::mpsc;
 
-use common::{errors, step_until};
+use common::{errors, fixture, step_until};
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use imu_gui::GuiApp;
 use imu_gui::backend::{ConnectRequest, FeedError, Level, Opening, SourceSpec};
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
 
 fn request(source: SourceSpec) -> ConnectRequest {
     ConnectRequest {

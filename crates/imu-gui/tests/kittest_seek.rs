@@ -4,18 +4,9 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-
-use common::{connect_replay, drag_position_to, harness, oldest_t_s, step_until};
+use common::{connect_replay, drag_position_to, fixture, harness, oldest_t_s, step_until};
 use egui_kittest::kittest::Queryable;
 use imu_gui::sources::recording_duration_s;
-
-/// A committed fixture (simulator-made, see fixtures/README.md).
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
 
 #[test]
 fn recording_length_is_found_for_every_file_kind() {

@@ -45,6 +45,13 @@ pub fn step_until(
     }
 }
 
+/// A committed fixture (`fixtures/`, see its README.md).
+pub fn fixture(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(name)
+}
+
 /// A fresh temporary directory for one test.
 pub fn temp_dir(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("imu-gui-{name}-{}", std::process::id()));
