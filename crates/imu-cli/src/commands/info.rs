@@ -138,7 +138,12 @@ pub fn run(a: &InfoArgs) -> Result<()> {
         }
     };
     let mut session = Session::new(cfg, info.clone(), source.csv_layout())?;
-    super::replay::drive(source.as_mut(), &mut session, |_, _| {})?;
+    let bar = super::replay::PassBar::new("reading", false);
+    let read = super::replay::drive(source.as_mut(), &mut session, |src, s| {
+        bar.show(imu_io::mag_self_calibration::PassProgress::of(src, s));
+    });
+    bar.finish();
+    read?;
     writeln!(out, "source: {} {}", info.kind, info.name)?;
     for (k, v) in &info.settings {
         writeln!(out, "  {k}: {v}")?;

@@ -80,14 +80,14 @@ pub fn drive(
 /// replay can read the file up to three times: hinge axes, magnetometer calibration, the
 /// replay itself). Files of known size get a bar over the bytes read, compressed ones a spinner
 /// with the recording time reached. Nothing is drawn when quiet or when stderr is no terminal.
-struct PassBar {
+pub(crate) struct PassBar {
     bar: Option<indicatif::ProgressBar>,
     /// Whether the style (bar or spinner) has been chosen, at the first report.
     styled: std::cell::Cell<bool>,
 }
 
 impl PassBar {
-    fn new(what: &str, quiet: bool) -> Self {
+    pub(crate) fn new(what: &str, quiet: bool) -> Self {
         let bar = (!quiet && stderr_is_terminal()).then(|| {
             let bar = indicatif::ProgressBar::new_spinner();
             bar.set_prefix(what.to_string());
@@ -99,7 +99,7 @@ impl PassBar {
         }
     }
 
-    fn show(&self, p: PassProgress) {
+    pub(crate) fn show(&self, p: PassProgress) {
         let Some(bar) = &self.bar else { return };
         let total = p.total_bytes.filter(|t| *t > 0);
         if !self.styled.replace(true) {
@@ -115,15 +115,16 @@ impl PassBar {
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
         }
-        bar.set_message(format!("{:.1} s", p.stream_s));
         if total.is_some() {
             bar.set_position(p.bytes_read);
-        } else {
+        }
+        bar.set_message(format!("{:.1} s", p.stream_s));
+        if total.is_none() {
             bar.tick();
         }
     }
 
-    fn finish(&self) {
+    pub(crate) fn finish(&self) {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
