@@ -108,6 +108,19 @@ pub fn describe_chain(c: &LoadedChain) -> String {
     )
 }
 
+/// Refuses an output `out` that is the input file `input` itself (the same path, a link to it):
+/// writing it would destroy the recording being read.
+pub fn refuse_overwriting_input(input: &Path, out: &Path) -> Result<()> {
+    let same = imu_io::sources::same_file(input, out);
+    if same {
+        anyhow::bail!(
+            "{}: --out is the input recording itself; writing it would destroy the recording (choose another output path)",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Whether stderr is a terminal (progress bars, live stats).
 pub fn stderr_is_terminal() -> bool {
     use std::io::IsTerminal;

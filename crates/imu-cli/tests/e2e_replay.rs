@@ -243,6 +243,30 @@ fn bad_inputs_give_one_clear_error() {
         e.contains("short.csv:3 (byte ") && e.contains("2 fields, the header has 3"),
         "{e}"
     );
+    // An output that is the input itself (or a link to it) would destroy the recording.
+    std::fs::write(p("keep.csv"), "t,a.gyr_x,a.gyr_y\n0,1,2\n0.1,2,3\n").unwrap();
+    let kept = std::fs::read(p("keep.csv")).unwrap();
+    let link = p("keep-link.csv");
+    std::fs::hard_link(p("keep.csv"), &link).unwrap();
+    for out in [p("keep.csv"), link.clone()] {
+        for command in ["replay", "calibrate"] {
+            let e = fails(&[
+                command,
+                p("keep.csv").to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(
+                e.contains("--out is the input recording itself") && e.contains("keep"),
+                "{command}: {e}"
+            );
+        }
+        assert_eq!(
+            std::fs::read(p("keep.csv")).unwrap(),
+            kept,
+            "the input is intact"
+        );
+    }
     // Replaying `input` with the chain `toml` (written to `name`) fails; returns stderr.
     let chain_fails = |input: &std::path::Path, name: &str, toml: &str| {
         std::fs::write(p(name), toml).unwrap();
@@ -755,4 +779,58 @@ fn declared_start_angles_move_only_the_origin_of_the_joint_angles() {
         }
     }
     assert!(compared > a.len() / 2, "{compared} of {} rows", a.len());
+}
+
+/// The error table scores a sensor as 6D (one constant heading offset removed) while it has no
+/// magnetometer reading, also when its `mag` columns exist but are empty; with readings, as 9D.
+#[test]
+fn a_sensor_whose_magnetometer_columns_are_empty_is_scored_as_6d() {
+    let d = tmp("six-d-empty-mag");
+    let src = root().join("fixtures/sim-imu9-random.csv");
+    let text = std::fs::read_to_string(&src).unwrap();
+    let mut blanked = String::new();
+    let mut mag_cols: Vec<usize> = Vec::new();
+    for line in text.lines() {
+        if line.starts_with('#') {
+            blanked.push_str(line);
+        } else if mag_cols.is_empty() {
+            mag_cols = line
+                .split(',')
+                .enumerate()
+                .filter(|(_, c)| c.starts_with("imu.mag_"))
+                .map(|(i, _)| i)
+                .collect();
+            assert_eq!(mag_cols.len(), 3, "{line}");
+            blanked.push_str(line);
+        } else {
+            let fields: Vec<&str> = line
+                .split(',')
+                .enumerate()
+                .map(|(i, f)| if mag_cols.contains(&i) { "" } else { f })
+                .collect();
+            blanked.push_str(&fields.join(","));
+        }
+        blanked.push('\n');
+    }
+    let no_mag = d.join("no-mag.csv");
+    std::fs::write(&no_mag, blanked).unwrap();
+    let table = |input: &std::path::Path, out: &str| {
+        let stdout = replay_to(input, &d.join(out), &[]);
+        let heading: f64 = stdout
+            .lines()
+            .find(|l| l.starts_with("imu heading "))
+            .and_then(|l| l.split_whitespace().nth(3)?.parse().ok())
+            .unwrap_or_else(|| panic!("no heading row in {stdout}"));
+        (stdout, heading)
+    };
+    let (with_mag, h9) = table(&src, "est-mag.csv");
+    assert!(!with_mag.contains("no magnetometer readings"), "{with_mag}");
+    let (without, h6) = table(&no_mag, "est-no-mag.csv");
+    assert!(
+        without.contains("no magnetometer readings") && without.contains("of imu are after"),
+        "{without}"
+    );
+    // The simulated world's heading is arbitrary to a 6D filter; with the offset removed what
+    // is left is its drift.
+    assert!(h6 < 10.0, "6D heading {h6}° (9D: {h9}°)\n{without}");
 }

@@ -391,7 +391,7 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
         // heading offset from their totals (BROAD's 6D) and says so; the raw heading of a
         // simulated world was 89–117° on fanuc-exp6.
         assert!(
-            stdout.contains("no magnetometer, so no heading reference"),
+            stdout.contains("no magnetometer readings, so no heading reference"),
             "{scenario}: {stdout}"
         );
         for (q, rmse) in rows.iter().filter(|(q, _)| q.ends_with(" total")) {

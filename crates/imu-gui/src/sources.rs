@@ -781,6 +781,14 @@ impl Feed for ImuIoFeed {
                 "The stream has ended: there is nothing left to record.",
             ));
         }
+        if let SourceSpec::Replay { path: input } = &self.req.source {
+            if imu_io::sources::same_file(input, path) {
+                return Err(FeedError::recoverable(format!(
+                    "Cannot record to {}: it is the recording being played, which would be destroyed. Choose another file.",
+                    path.display()
+                )));
+            }
+        }
         let sink = McapSink::create(path, McapOptions::default())
             .map_err(|e| FeedError::recoverable(format!("Cannot start recording: {e}.")))?;
         let previous = self.session.set_mcap_output(sink).map_err(|e| {

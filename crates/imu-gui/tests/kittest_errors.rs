@@ -261,3 +261,39 @@ fn refused_samples_of_a_raw_capture_are_explained() {
         "reported once"
     );
 }
+
+/// Recording into the file being played back would truncate it under the reader: refused with a
+/// message, the file intact, the playback going on.
+#[test]
+fn recording_into_the_file_being_played_is_refused() {
+    let dir = temp_dir("record-over-input");
+    let rec = dir.join("run.mcap");
+    std::fs::copy(common::fixture("sim-fanuc-exp2.mcap"), &rec).unwrap();
+    let before = std::fs::read(&rec).unwrap();
+    let mut h = harness();
+    connect_replay(&mut h, &rec);
+    step_until(&mut h, 30.0, "samples", true, |a| {
+        a.store.samples_received > 10
+    });
+    h.state_mut().record_path = rec.display().to_string();
+    h.step();
+    h.get_by_label("Start recording").click();
+    step_until(&mut h, 30.0, "the refusal", true, |a| {
+        a.notices
+            .iter()
+            .any(|n| n.text.contains("it is the recording being played"))
+    });
+    assert!(matches!(h.state().recording, RecordingState::Idle));
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        before,
+        "the recording is intact"
+    );
+    let n = h.state().store.samples_received;
+    // (The refusal is an error notice; the stream goes on.)
+    step_until(&mut h, 30.0, "more samples", false, |a| {
+        a.store.samples_received > n
+    });
+    assert!(h.state().connected.is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}

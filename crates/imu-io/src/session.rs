@@ -590,10 +590,14 @@ pub struct ErrorTable {
     pub joints: Vec<(String, u64, f64)>,
     /// Whether `gt.movement` restricted the scoring.
     pub movement_mask: bool,
-    /// Per entry of `orientation`: whether its sensor has no magnetometer, so that its heading
-    /// has no reference (6D): [`rows`](Self::rows) scores its total and heading after removing
-    /// one constant heading offset, BROAD's 6D definition.
+    /// Per entry of `orientation`: whether its sensor has had no magnetometer reading (no
+    /// `mag` column, or no value in it so far), so that its heading has no reference (6D):
+    /// [`rows`](Self::rows) scores its total and heading after removing one constant heading
+    /// offset, BROAD's 6D definition.
     pub six_d: Vec<bool>,
+    /// Per entry: the recording's sensor (imu-csv layout index) when it has `mag` columns,
+    /// whose first reading ends the entry's 6D scoring.
+    mag_sensor: Vec<Option<usize>>,
     /// For the 6D entries: their error quaternions `q_est ⊗ q_gt⁻¹`, evenly thinned to at most
     /// [`ERROR_SAMPLES_6D_MAX`] (the offset is their mean heading error).
     six_d_errors: Vec<Thinned<[f32; 4]>>,
@@ -1178,11 +1182,12 @@ impl Session {
                         .orientation
                         .push((name.clone(), 0, 0.0, 0.0, 0.0));
                     let sensor = self.chain.spec.segments()[seg].sensor.as_str();
-                    let has_mag = layout
+                    let mag_sensor = layout
                         .sensors
                         .iter()
-                        .any(|s| s.name == sensor && s.has_mag());
-                    self.errors.six_d.push(!has_mag);
+                        .position(|s| s.name == sensor && s.has_mag());
+                    self.errors.six_d.push(true);
+                    self.errors.mag_sensor.push(mag_sensor);
                     self.errors.six_d_errors.push(Thinned {
                         max: ERROR_SAMPLES_6D_MAX,
                         ..Thinned::default()
@@ -2069,6 +2074,17 @@ impl Session {
         let Some(tr) = self.tracker.as_ref() else {
             return;
         };
+        // A sensor's first magnetometer reading gives its heading a reference: scored as 9D
+        // from then on, its 6D errors so far are dropped.
+        for (k, mag_sensor) in self.errors.mag_sensor.iter().enumerate() {
+            let seen = mag_sensor
+                .and_then(|i| row.samples.get(i)?.as_ref())
+                .is_some_and(|s| s.mag.iter().all(|v| v.is_finite()));
+            if seen && self.errors.six_d[k] {
+                self.errors.six_d[k] = false;
+                self.errors.six_d_errors[k] = Thinned::default();
+            }
+        }
         if self.errors.movement_mask && row.movement != Some(true) {
             return;
         }

@@ -16,7 +16,7 @@ use imu_io::session::{
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
-use crate::common::{describe_chain, session_config, stderr_is_terminal};
+use crate::common::{describe_chain, refuse_overwriting_input, session_config, stderr_is_terminal};
 
 /// Where estimates go.
 enum Out {
@@ -154,7 +154,7 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
     if !six_d.is_empty() {
         writeln!(
             out,
-            "(no magnetometer, so no heading reference: the total and heading of {} are after \
+            "(no magnetometer readings, so no heading reference: the total and heading of {} are after \
              removing one constant heading offset, BROAD's 6D definition)",
             six_d.join(", ")
         )?;
@@ -233,6 +233,9 @@ pub fn hinge_axes_over_file(
 /// Entry point.
 pub fn run(a: &ReplayArgs) -> Result<()> {
     let started = Instant::now();
+    if let Some(out) = &a.out {
+        refuse_overwriting_input(&a.input, out)?;
+    }
     let mut source = open_file(&a.input)?;
     let mut cfg = session_config(&a.processing, source.as_ref())?;
     estimate_axes_first(a, &mut cfg, a.quiet)?;
