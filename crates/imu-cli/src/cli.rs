@@ -82,9 +82,12 @@ pub struct RecordArgs {
     /// Run the simulation as fast as possible instead of in real time.
     #[arg(long, requires = "sim")]
     pub fast: bool,
-    /// Output MCAP file.
+    /// Output MCAP file. An existing file is kept (an error) unless `--overwrite` is given.
     #[arg(long, short, value_name = "OUT.mcap")]
     pub out: PathBuf,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Stop after this many seconds (default: until Ctrl-C or the end of the source).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,

@@ -246,6 +246,28 @@ fn record_from_the_simulator_with_duration() {
             "{report}"
         );
     }
+    // A second recording to the same name keeps the first unless told to replace it.
+    let first = std::fs::read(&rec).unwrap();
+    let again = |extra: &[&str]| {
+        let mut args = vec!["record", "--sim", "rest", "--fast", "--duration", "0.5"];
+        args.extend_from_slice(extra);
+        args.extend(["--out", rec.to_str().unwrap()]);
+        run(&args)
+    };
+    let o = again(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("exists") && err.contains("--overwrite"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        first,
+        "the first recording is kept"
+    );
+    let o = again(&["--overwrite"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ne!(std::fs::read(&rec).unwrap(), first, "replaced when asked");
 }
 
 /// `imu-cli record FLAG SOURCE --out OUT`, asserted to fail with one clear error; returns stderr.

@@ -436,6 +436,7 @@ fn record_calibrates_magnetometers_live_unless_told_not_to() {
             "--sim",
             "imu9-tumble",
             "--fast",
+            "--overwrite",
             "--out",
             out.to_str().unwrap(),
         ]

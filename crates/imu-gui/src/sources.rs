@@ -789,6 +789,12 @@ impl Feed for ImuIoFeed {
                 )));
             }
         }
+        if path.exists() {
+            return Err(FeedError::recoverable(format!(
+                "Cannot record to {}: the file exists, and a recording is not replaced. Choose another name (or delete it first).",
+                path.display()
+            )));
+        }
         let sink = McapSink::create(path, McapOptions::default())
             .map_err(|e| FeedError::recoverable(format!("Cannot start recording: {e}.")))?;
         let previous = self.session.set_mcap_output(sink).map_err(|e| {

@@ -92,6 +92,12 @@ pub fn run(a: &RecordArgs) -> Result<()> {
             a.out.display()
         );
     }
+    if !a.overwrite && a.out.exists() {
+        bail!(
+            "{}: exists; a recording is not replaced unless asked (--overwrite, or choose another name)",
+            a.out.display()
+        );
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
