@@ -295,5 +295,16 @@ fn recording_into_the_file_being_played_is_refused() {
         a.store.samples_received > n
     });
     assert!(h.state().connected.is_some());
+    // Another file that exists is not replaced either.
+    let other = dir.join("yesterday.mcap");
+    std::fs::write(&other, b"an earlier recording").unwrap();
+    h.state_mut().record_path = other.display().to_string();
+    h.step();
+    h.get_by_label("Start recording").click();
+    step_until(&mut h, 30.0, "the second refusal", false, |a| {
+        a.notices.iter().any(|n| n.text.contains("the file exists"))
+    });
+    assert!(matches!(h.state().recording, RecordingState::Idle));
+    assert_eq!(std::fs::read(&other).unwrap(), b"an earlier recording");
     let _ = std::fs::remove_dir_all(&dir);
 }
