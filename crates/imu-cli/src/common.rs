@@ -108,6 +108,22 @@ pub fn describe_chain(c: &LoadedChain) -> String {
     )
 }
 
+/// Refuses an output path whose directory does not exist, before any work is done (a replay's
+/// first passes can take as long as the replay itself). `-` (stdout) passes.
+pub fn check_output_dir(out: &Path) -> Result<()> {
+    if out.as_os_str() == "-" {
+        return Ok(());
+    }
+    match out.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() && !dir.is_dir() => anyhow::bail!(
+            "{}: cannot create: the directory {} does not exist",
+            out.display(),
+            dir.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// Refuses an output `out` that is the input file `input` itself (the same path, a link to it):
 /// writing it would destroy the recording being read.
 pub fn refuse_overwriting_input(input: &Path, out: &Path) -> Result<()> {

@@ -267,6 +267,28 @@ fn bad_inputs_give_one_clear_error() {
             "the input is intact"
         );
     }
+    // An output that cannot be written is refused before the first passes over the input
+    // (a 9-axis recording's magnetometer pass says nothing then).
+    let nine_axis = root().join("fixtures/sim-imu9-random.csv");
+    for (out, why) in [
+        (p("no-such-dir").join("est.csv"), "does not exist"),
+        (p("est.txt"), "must end in .csv or .mcap"),
+    ] {
+        let e = fails(&[
+            "replay",
+            nine_axis.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(e.contains(why) && !e.contains("magnetometer of"), "{e}");
+    }
+    let e = fails(&[
+        "calibrate",
+        nine_axis.to_str().unwrap(),
+        "--out",
+        p("no-such-dir").join("cal.toml").to_str().unwrap(),
+    ]);
+    assert!(e.contains("does not exist") && !e.contains("note:"), "{e}");
     // Replaying `input` with the chain `toml` (written to `name`) fails; returns stderr.
     let chain_fails = |input: &std::path::Path, name: &str, toml: &str| {
         std::fs::write(p(name), toml).unwrap();
@@ -729,7 +751,14 @@ fn declared_start_angles_move_only_the_origin_of_the_joint_angles() {
     std::fs::write(&declared_chain, declared).unwrap();
     let table = |chain: &std::path::Path, out: &str| {
         let out = d.join(out);
-        replay_to(&input, &out, &["--chain", chain.to_str().unwrap()]);
+        let stdout = replay_to(&input, &out, &["--chain", chain.to_str().unwrap()]);
+        // The excerpt is the scenario's start rest: its ground truth marks no movement, and
+        // the table says so instead of printing NaN.
+        assert!(
+            stdout.contains("error table: nothing to score (no row has gt.movement == 1")
+                && !stdout.contains("NaN"),
+            "{stdout}"
+        );
         let rows = lines(&out);
         let header: Vec<String> = rows[0].split(',').map(str::to_string).collect();
         let values: Vec<Vec<f64>> = rows[1..]

@@ -49,6 +49,7 @@ pub fn parse_window(s: &str, what: &str) -> Result<(f64, f64)> {
 
 /// Entry point.
 pub fn run(a: &CalibrateArgs) -> Result<()> {
+    crate::common::check_output_dir(&a.out)?;
     crate::common::refuse_overwriting_input(&a.input, &a.out)?;
     // `--rest none`: no gyro bias or noise (e.g. a magnetometer-only calibration of a
     // recording that never rests); the file then says "unknown" for them.

@@ -92,6 +92,7 @@ pub fn run(a: &RecordArgs) -> Result<()> {
             a.out.display()
         );
     }
+    crate::common::check_output_dir(&a.out)?;
     if !a.overwrite && a.out.exists() {
         bail!(
             "{}: exists; a recording is not replaced unless asked (--overwrite, or choose another name)",

@@ -16,7 +16,9 @@ use imu_io::session::{
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
-use crate::common::{describe_chain, refuse_overwriting_input, session_config, stderr_is_terminal};
+use crate::common::{
+    check_output_dir, describe_chain, refuse_overwriting_input, session_config, stderr_is_terminal,
+};
 
 /// Where estimates go.
 enum Out {
@@ -133,6 +135,18 @@ impl PassBar {
 
 /// Prints the error table (degrees) to `out`.
 pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result<()> {
+    if t.rows().iter().all(|r| r.1 == 0) {
+        // A table of NaN says less than why nothing was scored.
+        return writeln!(
+            out,
+            "error table: nothing to score ({})",
+            if t.movement_mask {
+                "no row has gt.movement == 1 and an estimate"
+            } else {
+                "no row has both ground truth and an estimate"
+            }
+        );
+    }
     writeln!(
         out,
         "error table (RMSE, degrees{})",
@@ -234,6 +248,9 @@ pub fn hinge_axes_over_file(
 pub fn run(a: &ReplayArgs) -> Result<()> {
     let started = Instant::now();
     if let Some(out) = &a.out {
+        // Everything that can be said about the output before the (possibly long) passes.
+        out_kind(out)?;
+        check_output_dir(out)?;
         refuse_overwriting_input(&a.input, out)?;
     }
     let mut source = open_file(&a.input)?;
