@@ -343,7 +343,7 @@ fn sensor_gyro_axes(pc: &PipelineConfig, module: Option<u8>) -> [bool; 3] {
 /// on the two sensors' clean gyro rates and the axis's inclination from their accelerometers,
 /// which also help decide the relative sign).
 ///
-/// Until an axis is set the joint reports angle `NaN` with [`JointFlags::AXIS_UNKNOWN`]
+/// Until an axis is set the joint reports angle `NaN` with [`JointFlags::AXIS_UNKNOWN`](imu_core::tracker::JointFlags::AXIS_UNKNOWN)
 /// (`imu_core::tracker::JointFlags`). **Sign convention**: both axes are flipped together so
 /// that the child axis (child segment frame) has its largest-magnitude component positive; the
 /// hinge angle is then the right-handed rotation of the child about that axis, zero at the
