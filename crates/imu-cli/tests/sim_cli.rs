@@ -431,3 +431,43 @@ fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
     // A 9-axis module is scored as it is: its heading has the magnetometer's reference.
     assert!(!stdout.contains("no magnetometer"), "{stdout}");
 }
+
+/// The simulated arm's spherical shoulder has ground truth per Z-Y-X component
+/// (`gt.shoulder_z.angle`, `_y`, `_x`): the error table scores them against the shoulder's yaw,
+/// pitch and roll. Measured (seed 1): 0.82 / 0.98 / 1.41°, elbow 0.67°, wrist 1.44°.
+#[test]
+fn a_spherical_joints_components_are_scored_against_their_ground_truth() {
+    let dir = tmp("shoulder");
+    let (csv, chain, est) = (
+        dir.join("arm.csv"),
+        dir.join("arm.toml"),
+        dir.join("est.csv"),
+    );
+    ok(&[
+        "simulate",
+        "--scenario",
+        "human-arm",
+        "--out",
+        csv.to_str().unwrap(),
+        "--chain-out",
+        chain.to_str().unwrap(),
+    ]);
+    let stdout = common::replay_to(&csv, &est, &["--chain", chain.to_str().unwrap()]);
+    let rows = error_rows(&stdout);
+    for (q, max) in [
+        ("shoulder_z angle", 2.0),
+        ("shoulder_y angle", 2.0),
+        ("shoulder_x angle", 2.5),
+        ("elbow angle", 1.5),
+        ("wrist angle", 2.5),
+    ] {
+        let rmse = rows
+            .iter()
+            .find(|(name, _)| name == q)
+            .map(|(_, v)| *v)
+            .unwrap_or_else(|| panic!("no '{q}' row in:\n{stdout}"));
+        assert!(rmse < max, "{q} RMSE {rmse}°\n{stdout}");
+    }
+    // The torso's own sway (`gt.torso_z/_y.angle`) belongs to no joint of the chain.
+    assert!(!stdout.contains("torso_z"), "{stdout}");
+}

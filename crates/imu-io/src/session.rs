@@ -678,6 +678,24 @@ impl ErrorTable {
     }
 }
 
+/// What a `gt.<name>.angle` column scores: the hinge `name`, or, for `<joint>_x`, `_y` or `_z`
+/// of a spherical joint (the simulator's names for its Z-Y-X components), that joint's roll,
+/// pitch or yaw (component 0, 1, 2).
+fn gt_joint_target(chain: &imu_core::chain::ChainSpec, name: &str) -> Option<(usize, Option<u8>)> {
+    if let Some(j) = chain.joint_index(name) {
+        return matches!(chain.joints()[j].kind, Kind::Hinge { .. }).then_some((j, None));
+    }
+    let (base, axis) = name.rsplit_once('_')?;
+    let component = match axis {
+        "x" => 0,
+        "y" => 1,
+        "z" => 2,
+        _ => return None,
+    };
+    let j = chain.joint_index(base)?;
+    matches!(chain.joints()[j].kind, Kind::Spherical).then_some((j, Some(component)))
+}
+
 /// `q_est ⊗ q_gt⁻¹` of two (not necessarily unit) quaternions `[w, x, y, z]`, normalised.
 fn error_quat(q_est: [f32; 4], q_gt: [f32; 4]) -> [f32; 4] {
     let e = q_est.map(f64::from);
@@ -785,7 +803,9 @@ pub struct Session {
     first_t_ns: Option<u64>,
     errors: ErrorTable,
     gt_quat_sensor: Vec<Option<usize>>,
-    gt_joint_index: Vec<Option<usize>>,
+    /// Per `gt.<name>.angle` column: the joint it scores and, for a component of a spherical
+    /// joint (`<joint>_x`, `_y`, `_z`), which one (0 roll, 1 pitch, 2 yaw).
+    gt_joint_index: Vec<Option<(usize, Option<u8>)>>,
     csv_layout: Option<CsvLayout>,
     quats: Vec<[f32; 4]>,
     quats_6d: Vec<[f32; 4]>,
@@ -1173,7 +1193,7 @@ impl Session {
             self.gt_joint_index = layout
                 .gt_joints
                 .iter()
-                .map(|(name, _)| self.chain.spec.joint_index(name))
+                .map(|(name, _)| gt_joint_target(&self.chain.spec, name))
                 .collect();
             self.errors.movement_mask = layout.movement.is_some();
             for (i, (name, _)) in layout.gt_quats.iter().enumerate() {
@@ -2132,13 +2152,27 @@ impl Session {
             let Some(gt) = row.gt_joint_rad.get(gi).copied().flatten() else {
                 continue;
             };
-            if let Some(JointAngles::Hinge { angle_rad }) = tr.joint_angles_at(j, t_us) {
-                if angle_rad.is_finite() {
-                    let d = f64::from(angle_rad) - f64::from(gt);
-                    let e = &mut self.errors.joints[entry];
-                    e.1 += 1;
-                    e.2 += d * d;
-                }
+            let (j, component) = j;
+            let est = match (tr.joint_angles_at(j, t_us), component) {
+                (Some(JointAngles::Hinge { angle_rad }), None) => angle_rad,
+                (
+                    Some(JointAngles::Spherical {
+                        roll_rad,
+                        pitch_rad,
+                        yaw_rad,
+                    }),
+                    Some(c),
+                ) => [roll_rad, pitch_rad, yaw_rad][usize::from(c)],
+                _ => continue,
+            };
+            if est.is_finite() {
+                // (Wrapped: a yaw or roll near ±180° is one angle on either side.)
+                let d = (f64::from(est) - f64::from(gt) + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                let e = &mut self.errors.joints[entry];
+                e.1 += 1;
+                e.2 += d * d;
             }
         }
     }
