@@ -438,20 +438,9 @@ fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
 #[test]
 fn a_spherical_joints_components_are_scored_against_their_ground_truth() {
     let dir = tmp("shoulder");
-    let (csv, chain, est) = (
-        dir.join("arm.csv"),
-        dir.join("arm.toml"),
-        dir.join("est.csv"),
-    );
-    ok(&[
-        "simulate",
-        "--scenario",
-        "human-arm",
-        "--out",
-        csv.to_str().unwrap(),
-        "--chain-out",
-        chain.to_str().unwrap(),
-    ]);
+    let (csv, est) = (dir.join("arm.csv"), dir.join("est.csv"));
+    // (Its whole length: 25 s.)
+    let chain = common::simulate("human-arm", 25.0, &csv);
     let stdout = common::replay_to(&csv, &est, &["--chain", chain.to_str().unwrap()]);
     let rows = error_rows(&stdout);
     for (q, max) in [
