@@ -12,7 +12,6 @@
 
 use std::ops::ControlFlow;
 use std::path::Path;
-use std::time::Duration;
 
 use imu_core::calib::CalibError;
 use imu_core::calib::magnetic::{MagCriteria, MagFit, MagModel, fit_trimmed};
@@ -20,7 +19,7 @@ use imu_core::pipeline::Calibration;
 
 use crate::calibration::{CalibrationFile, SensorCalibration};
 use crate::error::Result;
-use crate::session::{AxisEstimation, Session, SessionConfig};
+use crate::session::{AxisEstimation, PassProgress, Session, SessionConfig};
 use crate::sources::open_file;
 
 /// What the pass did for one sensor with magnetometer readings.
@@ -91,46 +90,12 @@ pub fn refusal_hint(e: &CalibError) -> &'static str {
     }
 }
 
-/// How far a pass over a recording has got, for a progress bar.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PassProgress {
-    /// Bytes of the recording consumed so far (decompressed bytes for gzip files).
-    pub bytes_read: u64,
-    /// The recording's size in bytes, when that is what `bytes_read` counts up to (not for
-    /// gzip files).
-    pub total_bytes: Option<u64>,
-    /// Stream time reached, seconds from the start of the recording.
-    pub stream_s: f64,
-}
-
-impl PassProgress {
-    /// Where a pass of `session` over `source` stands.
-    pub fn of(source: &dyn crate::sources::Source, session: &Session) -> Self {
-        let (bytes_read, total_bytes) = source.progress();
-        Self {
-            bytes_read,
-            total_bytes,
-            stream_s: session.elapsed_s(),
-        }
-    }
-
-    /// The fraction of the file done, in [0, 1], when the total is known.
-    pub fn fraction(&self) -> Option<f64> {
-        self.total_bytes
-            .filter(|t| *t > 0)
-            .map(|t| (self.bytes_read as f64 / t as f64).clamp(0.0, 1.0))
-    }
-}
-
-/// Events between two calls of a pass's progress callback.
-pub const PROGRESS_EVERY_EVENTS: u64 = 256;
-
 /// Runs the pass over `input` with `cfg` and adds the accepted fits to `cfg.calibration`;
 /// returns one entry per sensor it looked at (sensors already calibrated are skipped).
 ///
-/// `progress` is called every [`PROGRESS_EVERY_EVENTS`] source events (and once at the end of
-/// the file); when it returns [`ControlFlow::Break`] the pass stops, `cfg` is left as it was
-/// and the result is `Ok(None)` (a front end whose user gave up waiting).
+/// `progress` is told how far the pass has got ([`Session::feed_all`]); when it returns
+/// [`ControlFlow::Break`] the pass stops, `cfg` is left as it was and the result is `Ok(None)`
+/// (a front end whose user gave up waiting).
 pub fn calibrate_magnetometers(
     input: &Path,
     cfg: &mut SessionConfig,
@@ -153,20 +118,10 @@ pub fn calibrate_magnetometers(
     first.collect_mag = true;
     first.mag_online = None;
     let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    let mut n = 0u64;
-    while let Some(ev) = source.next_event(Duration::ZERO)? {
-        session.feed(ev)?;
-        n += 1;
-        if n % PROGRESS_EVERY_EVENTS == 0
-            && progress(PassProgress::of(source.as_ref(), &session)).is_break()
-        {
-            return Ok(None);
-        }
-    }
-    session.finish()?;
-    if progress(PassProgress::of(source.as_ref(), &session)).is_break() {
+    if !session.feed_all(source.as_mut(), progress)? {
         return Ok(None);
     }
+    session.finish()?;
     let mut done = Vec::new();
     for (name, readings) in session.mag_readings() {
         let calibrated = cfg

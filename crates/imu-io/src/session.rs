@@ -60,7 +60,7 @@ use crate::error::{Error, Result};
 use crate::estimates::{EstimateRow, EstimatesWriter, JointColumns};
 use crate::imu_csv::{CsvLayout, CsvRow};
 use crate::mcap_io::{JointMsg, LinkStatsMsg, McapSink, ModuleStatsMsg, Transform};
-use crate::sources::{SourceEvent, SourceInfo};
+use crate::sources::{Source, SourceEvent, SourceInfo};
 
 /// Session settings.
 #[derive(Debug, Clone)]
@@ -581,6 +581,40 @@ pub struct LinkStats {
     pub last_error: Option<String>,
 }
 
+/// How far a pass over a recording has got, for a progress bar ([`Session::feed_all`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassProgress {
+    /// Bytes of the recording's file read so far (the file's own bytes, compressed ones for
+    /// gzip; [`Source::progress`]).
+    pub bytes_read: u64,
+    /// The file's length, when known (not for live sources).
+    pub total_bytes: Option<u64>,
+    /// Stream time reached, seconds from the start of the recording.
+    pub stream_s: f64,
+}
+
+impl PassProgress {
+    /// Where a pass of `session` over `source` stands.
+    pub fn of(source: &dyn Source, session: &Session) -> Self {
+        let (bytes_read, total_bytes) = source.progress();
+        Self {
+            bytes_read,
+            total_bytes,
+            stream_s: session.elapsed_s(),
+        }
+    }
+
+    /// The fraction of the file done, in [0, 1], when the total is known.
+    pub fn fraction(&self) -> Option<f64> {
+        self.total_bytes
+            .filter(|t| *t > 0)
+            .map(|t| (self.bytes_read as f64 / t as f64).clamp(0.0, 1.0))
+    }
+}
+
+/// Source events between two calls of [`Session::feed_all`]'s progress callback.
+pub const PROGRESS_EVERY_EVENTS: u64 = 256;
+
 /// Accumulated BROAD-style orientation errors and joint-angle errors.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ErrorTable {
@@ -629,9 +663,7 @@ impl ErrorTable {
         for q in errs {
             let [w, _, _, z] = q.map(f64::from);
             // w and z of Rz(−offset) ⊗ q_err (its x and y hold the inclination, unchanged).
-            let (w, z) = (c * w + s * z, c * z - s * w);
-            let t = 2.0 * w.abs().min(1.0).acos();
-            let h = 2.0 * (z / w).abs().atan();
+            let (t, h) = total_and_heading(c * w + s * z, c * z - s * w);
             t2 += t * t;
             h2 += h * h;
         }
@@ -696,25 +728,18 @@ fn gt_joint_target(chain: &imu_core::chain::ChainSpec, name: &str) -> Option<(us
     matches!(chain.joints()[j].kind, Kind::Spherical).then_some((j, Some(component)))
 }
 
-/// `q_est ⊗ q_gt⁻¹` of two (not necessarily unit) quaternions `[w, x, y, z]`, normalised.
-fn error_quat(q_est: [f32; 4], q_gt: [f32; 4]) -> [f32; 4] {
-    let e = q_est.map(f64::from);
-    let g = q_gt.map(f64::from);
-    // e ⊗ conj(g)
-    let (w, x, y, z) = (
-        e[0] * g[0] + e[1] * g[1] + e[2] * g[2] + e[3] * g[3],
-        -e[0] * g[1] + e[1] * g[0] - e[2] * g[3] + e[3] * g[2],
-        -e[0] * g[2] + e[1] * g[3] + e[2] * g[0] - e[3] * g[1],
-        -e[0] * g[3] - e[1] * g[2] + e[2] * g[1] + e[3] * g[0],
-    );
-    let n = (w * w + x * x + y * y + z * z).sqrt();
-    [w / n, x / n, y / n, z / n].map(|v| v as f32)
-}
-
 /// BROAD error angles (rad) of an estimate against ground truth, both `[w, x, y, z]`:
 /// `q_err = q_est ⊗ q_gt⁻¹`; total = 2·acos|w|, heading = 2·atan|z/w|,
 /// inclination = 2·acos √(w² + z²).
 pub fn broad_errors(q_est: [f32; 4], q_gt: [f32; 4]) -> (f64, f64, f64) {
+    let [w, _, _, z] = error_quat(q_est, q_gt);
+    let (total, heading) = total_and_heading(w, z);
+    let inclination = 2.0 * (w * w + z * z).sqrt().min(1.0).acos();
+    (total, heading, inclination)
+}
+
+/// `q_err = q_est ⊗ q_gt⁻¹` of the two quaternions `[w, x, y, z]`, each normalised first.
+fn error_quat(q_est: [f32; 4], q_gt: [f32; 4]) -> [f64; 4] {
     let e = q_est.map(f64::from);
     let g = q_gt.map(f64::from);
     let ng = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3]).sqrt();
@@ -724,12 +749,18 @@ pub fn broad_errors(q_est: [f32; 4], q_gt: [f32; 4]) -> (f64, f64, f64) {
         [g[0] / ng, -g[1] / ng, -g[2] / ng, -g[3] / ng],
     );
     // Hamilton product a ⊗ b.
-    let w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
-    let z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
-    let total = 2.0 * w.abs().min(1.0).acos();
-    let heading = 2.0 * (z / w).abs().atan();
-    let inclination = 2.0 * (w * w + z * z).sqrt().min(1.0).acos();
-    (total, heading, inclination)
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// BROAD's total (`2·acos|w|`) and heading (`2·atan|z/w|`) error angles of an error quaternion
+/// with scalar `w` and vertical part `z` (rad).
+fn total_and_heading(w: f64, z: f64) -> (f64, f64) {
+    (2.0 * w.abs().min(1.0).acos(), 2.0 * (z / w).abs().atan())
 }
 
 #[derive(Debug, Clone)]
@@ -2136,7 +2167,7 @@ impl Session {
             }
             let (t, h, i) = broad_errors(est, gt);
             if self.errors.six_d[entry] {
-                self.errors.six_d_errors[entry].push(error_quat(est, gt));
+                self.errors.six_d_errors[entry].push(error_quat(est, gt).map(|v| v as f32));
             }
             let e = &mut self.errors.orientation[entry];
             e.1 += 1;
@@ -2175,6 +2206,26 @@ impl Session {
                 e.2 += d * d;
             }
         }
+    }
+
+    /// Feeds every event of `source` to the session (without [`finish`](Self::finish)ing it),
+    /// telling `progress` where it stands every [`PROGRESS_EVERY_EVENTS`] events and once at
+    /// the end of the source. Returns `Ok(false)` when `progress` broke off the pass.
+    pub fn feed_all(
+        &mut self,
+        source: &mut dyn Source,
+        progress: &mut dyn FnMut(PassProgress) -> std::ops::ControlFlow<()>,
+    ) -> Result<bool> {
+        let mut n = 0u64;
+        while let Some(ev) = source.next_event(std::time::Duration::ZERO)? {
+            self.feed(ev)?;
+            n += 1;
+            if n % PROGRESS_EVERY_EVENTS == 0 && progress(PassProgress::of(source, self)).is_break()
+            {
+                return Ok(false);
+            }
+        }
+        Ok(progress(PassProgress::of(source, self)).is_continue())
     }
 
     /// Ends the stream: emits pending CAN samples, fixes the sensor set if still discovering,
@@ -2407,7 +2458,7 @@ mod tests {
             for table in [&mut six, &mut nine] {
                 let (a, b, c) = broad_errors(est, gt);
                 if table.six_d[0] {
-                    table.six_d_errors[0].push(error_quat(est, gt));
+                    table.six_d_errors[0].push(error_quat(est, gt).map(|v| v as f32));
                 }
                 let e = &mut table.orientation[0];
                 e.1 += 1;

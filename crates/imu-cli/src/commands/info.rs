@@ -139,9 +139,7 @@ pub fn run(a: &InfoArgs) -> Result<()> {
     };
     let mut session = Session::new(cfg, info.clone(), source.csv_layout())?;
     let bar = super::replay::PassBar::new("reading", false);
-    let read = super::replay::drive(source.as_mut(), &mut session, |src, s| {
-        bar.show(imu_io::mag_self_calibration::PassProgress::of(src, s));
-    });
+    let read = super::replay::drive(source.as_mut(), &mut session, |p| bar.show(p));
     bar.finish();
     read?;
     writeln!(out, "source: {} {}", info.kind, info.name)?;

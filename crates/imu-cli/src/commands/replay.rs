@@ -4,14 +4,14 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
-use imu_io::mag_self_calibration::{PassProgress, calibrate_magnetometers};
+use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{
-    AxisEstimation, ErrorTable, HingeAxisEstimate, MagOnline, Session, SessionConfig,
+    AxisEstimation, ErrorTable, HingeAxisEstimate, MagOnline, PassProgress, Session, SessionConfig,
 };
 use imu_io::sources::{Source, open_file};
 
@@ -48,19 +48,15 @@ fn out_kind(path: &Path) -> Result<Out> {
 pub fn drive(
     source: &mut dyn Source,
     session: &mut Session,
-    mut progress: impl FnMut(&dyn Source, &Session),
+    mut progress: impl FnMut(PassProgress),
 ) -> Result<()> {
-    let r = (|| -> Result<()> {
-        let mut n = 0u64;
-        while let Some(ev) = source.next_event(Duration::ZERO)? {
-            session.feed(ev)?;
-            n += 1;
-            if n % 256 == 0 {
-                progress(source, session);
-            }
-        }
-        Ok(())
-    })();
+    let r = session
+        .feed_all(source, &mut |p| {
+            progress(p);
+            std::ops::ControlFlow::Continue(())
+        })
+        .map(|_| ())
+        .map_err(anyhow::Error::from);
     match r {
         Ok(()) => {
             if let Some(m) = session.finish()? {
@@ -238,9 +234,7 @@ pub fn hinge_axes_over_file(
     if session.hinges_without_axis().is_empty() {
         return Ok(None);
     }
-    drive(source.as_mut(), &mut session, |src, s| {
-        progress(PassProgress::of(src, s))
-    })?;
+    drive(source.as_mut(), &mut session, progress)?;
     Ok(Some(session.estimate_hinge_axes()))
 }
 
@@ -306,9 +300,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         }
     }
     let bar = PassBar::new("replay", a.quiet);
-    let result = drive(source.as_mut(), &mut session, |src, s| {
-        bar.show(PassProgress::of(src, s));
-    });
+    let result = drive(source.as_mut(), &mut session, |p| bar.show(p));
     bar.finish();
     result?;
     if !a.quiet {
