@@ -618,34 +618,96 @@ pub const PROGRESS_EVERY_EVENTS: u64 = 256;
 /// Accumulated BROAD-style orientation errors and joint-angle errors.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ErrorTable {
-    /// Per ground-truth sensor: name, samples scored, Σ total², Σ heading², Σ inclination² (rad²).
-    pub orientation: Vec<(String, u64, f64, f64, f64)>,
-    /// Per ground-truth joint: name, samples, Σ err² (rad²).
-    pub joints: Vec<(String, u64, f64)>,
+    /// One entry per ground-truth sensor the chain has.
+    pub orientation: Vec<OrientationScore>,
+    /// One entry per ground-truth joint angle the chain has.
+    pub joints: Vec<JointScore>,
     /// Whether `gt.movement` restricted the scoring.
     pub movement_mask: bool,
-    /// Per entry of `orientation`: whether its sensor has had no magnetometer reading (no
-    /// `mag` column, or no value in it so far), so that its heading has no reference (6D):
-    /// [`rows`](Self::rows) scores its total and heading after removing one constant heading
-    /// offset, BROAD's 6D definition.
-    pub six_d: Vec<bool>,
-    /// Per entry: the recording's sensor (imu-csv layout index) when it has `mag` columns,
-    /// whose first reading ends the entry's 6D scoring.
-    mag_sensor: Vec<Option<usize>>,
-    /// For the 6D entries: their error quaternions `q_est ⊗ q_gt⁻¹`, evenly thinned to at most
+}
+
+/// One sensor's accumulated orientation errors against its `gt.<sensor>.quat_*` columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrientationScore {
+    /// The ground truth's sensor name.
+    pub name: String,
+    /// Samples scored.
+    pub samples: u64,
+    /// Σ total², Σ heading², Σ inclination² (rad²) of the BROAD error angles.
+    pub sq_sums_rad2: [f64; 3],
+    /// Whether the sensor has had no magnetometer reading (no `mag` column, or no value in it
+    /// so far), so that its heading has no reference (6D): [`ErrorTable::rows`] scores its
+    /// total and heading after removing one constant heading offset, BROAD's 6D definition.
+    pub six_d: bool,
+    /// The recording's sensor (imu-csv layout index) when it has `mag` columns, whose first
+    /// reading ends the 6D scoring.
+    mag_sensor: Option<usize>,
+    /// While 6D: the error quaternions `q_est ⊗ q_gt⁻¹`, evenly thinned to at most
     /// [`ERROR_SAMPLES_6D_MAX`] (the offset is their mean heading error).
-    six_d_errors: Vec<Thinned<[f32; 4]>>,
+    six_d_errors: Thinned<[f32; 4]>,
+}
+
+/// One joint angle's accumulated error against its `gt.<joint>.angle` column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointScore {
+    /// The ground truth's column name (`<joint>`, or `<joint>_z` etc. for a spherical joint's
+    /// component).
+    pub name: String,
+    /// Samples scored.
+    pub samples: u64,
+    /// Σ err² (rad²), each error wrapped to ±π.
+    pub sq_sum_rad2: f64,
 }
 
 /// Error quaternions kept per 6D sensor for the heading-offset removal of [`ErrorTable`]
 /// (evenly thinned beyond: its total and heading RMSE are then over that even subset).
 pub const ERROR_SAMPLES_6D_MAX: usize = 50_000;
 
-impl ErrorTable {
-    /// The 6D (heading-free) total and heading errors of entry `k`: RMS over its kept error
-    /// quaternions after removing their circular-mean heading error, in radians.
-    fn six_d_rms(&self, k: usize) -> Option<(f64, f64)> {
-        let errs = &self.six_d_errors.get(k)?.values;
+impl OrientationScore {
+    /// An empty score of sensor `name`, 6D until the recording's sensor `mag_sensor` (if any)
+    /// gives a magnetometer reading.
+    fn new(name: String, mag_sensor: Option<usize>) -> Self {
+        Self {
+            name,
+            samples: 0,
+            sq_sums_rad2: [0.0; 3],
+            six_d: true,
+            mag_sensor,
+            six_d_errors: Thinned {
+                max: ERROR_SAMPLES_6D_MAX,
+                ..Thinned::default()
+            },
+        }
+    }
+
+    /// The sensor's first magnetometer reading: its heading has a reference, so it is scored as
+    /// 9D from here on (what was scored before, with no heading reference, is dropped).
+    fn mag_seen(&mut self) {
+        if self.six_d {
+            self.six_d = false;
+            self.samples = 0;
+            self.sq_sums_rad2 = [0.0; 3];
+            self.six_d_errors = Thinned::default();
+        }
+    }
+
+    /// Scores the estimate `est` against the ground truth `gt` (both `[w, x, y, z]`).
+    fn add(&mut self, est: [f32; 4], gt: [f32; 4]) {
+        let (t, h, i) = broad_errors(est, gt);
+        if self.six_d {
+            self.six_d_errors
+                .push(error_quat(est, gt).map(|v| v as f32));
+        }
+        self.samples += 1;
+        for (sum, e) in self.sq_sums_rad2.iter_mut().zip([t, h, i]) {
+            *sum += e * e;
+        }
+    }
+
+    /// The 6D (heading-free) total and heading errors: RMS over the kept error quaternions
+    /// after removing their circular-mean heading error, in radians.
+    fn six_d_rms(&self) -> Option<(f64, f64)> {
+        let errs = &self.six_d_errors.values;
         if errs.is_empty() {
             return None;
         }
@@ -670,41 +732,62 @@ impl ErrorTable {
         let n = errs.len() as f64;
         Some(((t2 / n).sqrt(), (h2 / n).sqrt()))
     }
+}
 
+impl JointScore {
+    /// Scores the estimate against the ground truth (rad; the difference wrapped to ±π: a yaw
+    /// or roll near ±180° is one angle on either side).
+    fn add(&mut self, est_rad: f32, gt_rad: f32) {
+        let d = (f64::from(est_rad) - f64::from(gt_rad) + std::f64::consts::PI)
+            .rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        self.samples += 1;
+        self.sq_sum_rad2 += d * d;
+    }
+}
+
+/// RMS in degrees of `n` squares summing to `sum` (rad²); NaN for none.
+fn rms_deg(sum: f64, n: u64) -> f64 {
+    if n == 0 {
+        f64::NAN
+    } else {
+        (sum / n as f64).sqrt().to_degrees()
+    }
+}
+
+impl ErrorTable {
     /// The 6D entries' names (sensors without magnetometer).
     pub fn six_d_names(&self) -> Vec<&str> {
         self.orientation
             .iter()
-            .zip(&self.six_d)
-            .filter(|(_, six)| **six)
-            .map(|(o, _)| o.0.as_str())
+            .filter(|o| o.six_d)
+            .map(|o| o.name.as_str())
             .collect()
     }
 
     /// Rows for printing: (quantity, samples, RMSE in degrees). A 6D sensor's total and heading
-    /// are after removing one constant heading offset ([`ErrorTable::six_d`]).
+    /// are after removing one constant heading offset ([`OrientationScore::six_d`]).
     pub fn rows(&self) -> Vec<(String, u64, f64)> {
-        let rms = |s: f64, n: u64| {
-            if n == 0 {
-                f64::NAN
-            } else {
-                (s / n as f64).sqrt().to_degrees()
-            }
-        };
         let mut out = Vec::new();
-        for (k, (name, n, t, h, i)) in self.orientation.iter().enumerate() {
-            let (total, heading) = match self.six_d.get(k) {
-                Some(true) => self.six_d_rms(k).map_or((f64::NAN, f64::NAN), |(t, h)| {
+        for o in &self.orientation {
+            let (n, [t, h, i]) = (o.samples, o.sq_sums_rad2);
+            let (total, heading) = if o.six_d {
+                o.six_d_rms().map_or((f64::NAN, f64::NAN), |(t, h)| {
                     (t.to_degrees(), h.to_degrees())
-                }),
-                _ => (rms(*t, *n), rms(*h, *n)),
+                })
+            } else {
+                (rms_deg(t, n), rms_deg(h, n))
             };
-            out.push((format!("{name} total"), *n, total));
-            out.push((format!("{name} heading"), *n, heading));
-            out.push((format!("{name} inclination"), *n, rms(*i, *n)));
+            out.push((format!("{} total", o.name), n, total));
+            out.push((format!("{} heading", o.name), n, heading));
+            out.push((format!("{} inclination", o.name), n, rms_deg(i, n)));
         }
-        for (name, n, e) in &self.joints {
-            out.push((format!("{name} angle"), *n, rms(*e, *n)));
+        for j in &self.joints {
+            out.push((
+                format!("{} angle", j.name),
+                j.samples,
+                rms_deg(j.sq_sum_rad2, j.samples),
+            ));
         }
         out
     }
@@ -1229,25 +1312,23 @@ impl Session {
             self.errors.movement_mask = layout.movement.is_some();
             for (i, (name, _)) in layout.gt_quats.iter().enumerate() {
                 if let Some(seg) = self.gt_quat_sensor[i] {
-                    self.errors
-                        .orientation
-                        .push((name.clone(), 0, 0.0, 0.0, 0.0));
                     let sensor = self.chain.spec.segments()[seg].sensor.as_str();
                     let mag_sensor = layout
                         .sensors
                         .iter()
                         .position(|s| s.name == sensor && s.has_mag());
-                    self.errors.six_d.push(true);
-                    self.errors.mag_sensor.push(mag_sensor);
-                    self.errors.six_d_errors.push(Thinned {
-                        max: ERROR_SAMPLES_6D_MAX,
-                        ..Thinned::default()
-                    });
+                    self.errors
+                        .orientation
+                        .push(OrientationScore::new(name.clone(), mag_sensor));
                 }
             }
             for (i, (name, _)) in layout.gt_joints.iter().enumerate() {
                 if self.gt_joint_index[i].is_some() {
-                    self.errors.joints.push((name.clone(), 0, 0.0));
+                    self.errors.joints.push(JointScore {
+                        name: name.clone(),
+                        samples: 0,
+                        sq_sum_rad2: 0.0,
+                    });
                 }
             }
         }
@@ -2125,15 +2206,14 @@ impl Session {
         let Some(tr) = self.tracker.as_ref() else {
             return;
         };
-        // A sensor's first magnetometer reading gives its heading a reference: scored as 9D
-        // from then on, its 6D errors so far are dropped.
-        for (k, mag_sensor) in self.errors.mag_sensor.iter().enumerate() {
-            let seen = mag_sensor
+        // A sensor's first magnetometer reading gives its heading a reference.
+        for o in &mut self.errors.orientation {
+            let seen = o
+                .mag_sensor
                 .and_then(|i| row.samples.get(i)?.as_ref())
                 .is_some_and(|s| s.mag.iter().all(|v| v.is_finite()));
-            if seen && self.errors.six_d[k] {
-                self.errors.six_d[k] = false;
-                self.errors.six_d_errors[k] = Thinned::default();
+            if seen {
+                o.mag_seen();
             }
         }
         if self.errors.movement_mask && row.movement != Some(true) {
@@ -2165,15 +2245,7 @@ impl Session {
             if est.iter().any(|v| !v.is_finite()) {
                 continue;
             }
-            let (t, h, i) = broad_errors(est, gt);
-            if self.errors.six_d[entry] {
-                self.errors.six_d_errors[entry].push(error_quat(est, gt).map(|v| v as f32));
-            }
-            let e = &mut self.errors.orientation[entry];
-            e.1 += 1;
-            e.2 += t * t;
-            e.3 += h * h;
-            e.4 += i * i;
+            self.errors.orientation[entry].add(est, gt);
         }
         let mut k = 0;
         for (gi, j) in self.gt_joint_index.iter().enumerate() {
@@ -2197,13 +2269,7 @@ impl Session {
                 _ => continue,
             };
             if est.is_finite() {
-                // (Wrapped: a yaw or roll near ±180° is one angle on either side.)
-                let d = (f64::from(est) - f64::from(gt) + std::f64::consts::PI)
-                    .rem_euclid(std::f64::consts::TAU)
-                    - std::f64::consts::PI;
-                let e = &mut self.errors.joints[entry];
-                e.1 += 1;
-                e.2 += d * d;
+                self.errors.joints[entry].add(est, gt);
             }
         }
     }
@@ -2435,14 +2501,15 @@ mod tests {
     #[test]
     fn six_d_scoring_removes_one_constant_heading_offset() {
         use nalgebra::{UnitQuaternion, Vector3};
-        let entry = |six_d: bool| ErrorTable {
-            orientation: vec![("a".into(), 0, 0.0, 0.0, 0.0)],
-            six_d: vec![six_d],
-            six_d_errors: vec![Thinned {
-                max: ERROR_SAMPLES_6D_MAX,
-                ..Thinned::default()
-            }],
-            ..ErrorTable::default()
+        let entry = |six_d: bool| {
+            let mut o = OrientationScore::new("a".into(), None);
+            if !six_d {
+                o.mag_seen();
+            }
+            ErrorTable {
+                orientation: vec![o],
+                ..ErrorTable::default()
+            }
         };
         let (mut six, mut nine) = (entry(true), entry(false));
         let wxyz = |q: UnitQuaternion<f64>| [q.w as f32, q.i as f32, q.j as f32, q.k as f32];
@@ -2456,15 +2523,7 @@ mod tests {
                 * gt;
             let (est, gt) = (wxyz(est), wxyz(gt));
             for table in [&mut six, &mut nine] {
-                let (a, b, c) = broad_errors(est, gt);
-                if table.six_d[0] {
-                    table.six_d_errors[0].push(error_quat(est, gt).map(|v| v as f32));
-                }
-                let e = &mut table.orientation[0];
-                e.1 += 1;
-                e.2 += a * a;
-                e.3 += b * b;
-                e.4 += c * c;
+                table.orientation[0].add(est, gt);
             }
         }
         let rows = |t: &ErrorTable| -> Vec<f64> { t.rows().iter().map(|r| r.2).collect() };
@@ -2481,6 +2540,33 @@ mod tests {
         assert!(r9[1] > 170.0 && r9[0] > 170.0, "raw {r9:?}");
         assert_eq!(six.six_d_names(), vec!["a"]);
         assert!(nine.six_d_names().is_empty());
+    }
+
+    /// A sensor's first magnetometer reading ends its 6D scoring: from then on it is scored as
+    /// 9D, and what was scored before (with no heading reference) no longer counts.
+    #[test]
+    fn a_first_magnetometer_reading_scores_the_sensor_as_9d_from_then_on() {
+        let mut o = OrientationScore::new("a".into(), Some(0));
+        let gt = [1.0, 0.0, 0.0, 0.0];
+        // 90° off in heading, then exact.
+        let off = [0.5f32.sqrt(), 0.0, 0.0, 0.5f32.sqrt()];
+        for _ in 0..10 {
+            o.add(off, gt);
+        }
+        assert!(o.six_d && o.samples == 10 && o.six_d_errors.values.len() == 10);
+        o.mag_seen();
+        for _ in 0..5 {
+            o.add(gt, gt);
+        }
+        assert!(!o.six_d && o.six_d_errors.values.is_empty());
+        let table = ErrorTable {
+            orientation: vec![o],
+            ..ErrorTable::default()
+        };
+        let rows = table.rows();
+        assert_eq!(rows[0].1, 5, "{rows:?}");
+        assert!(rows.iter().all(|r| r.2.abs() < 1e-6), "{rows:?}");
+        assert!(table.six_d_names().is_empty());
     }
 
     /// Beyond the limit the kept readings are thinned evenly: every one of the first, every
