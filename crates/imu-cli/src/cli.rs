@@ -67,8 +67,9 @@ pub struct RecordArgs {
     /// Serial port of the master (e.g. /dev/ttyUSB0).
     #[arg(long, value_name = "PATH")]
     pub serial: Option<String>,
-    /// Baud rate of the serial port.
-    #[arg(long, default_value_t = 921_600, requires = "serial")]
+    /// Baud rate of the serial port (the master's default, docs/protocol.md §1.1; 460 800 is
+    /// recommended there for more than 8 modules at 100 Hz).
+    #[arg(long, default_value_t = imu_proto::serial::DEFAULT_BAUD, requires = "serial")]
     pub baud: u32,
     /// SocketCAN interface (e.g. can0, vcan0; Linux only).
     #[arg(long, value_name = "IFACE")]

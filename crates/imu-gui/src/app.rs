@@ -79,7 +79,7 @@ impl Default for ConnectForm {
         Self {
             kind: SourceKind::Sim,
             serial_path: String::new(),
-            baud: 115_200,
+            baud: imu_proto::serial::DEFAULT_BAUD,
             ports: Vec::new(),
             can_iface: "can0".into(),
             scenario: scenarios.first().cloned().unwrap_or_default(),

@@ -14,8 +14,8 @@ pub struct Args {
     /// Read the master's serial link at this device path (e.g. /dev/ttyUSB0).
     #[arg(long, value_name = "PATH", group = "source")]
     pub serial: Option<String>,
-    /// Serial baud rate in bit/s.
-    #[arg(long, default_value_t = 115_200)]
+    /// Serial baud rate in bit/s (the master's default, docs/protocol.md §1.1).
+    #[arg(long, default_value_t = imu_proto::serial::DEFAULT_BAUD)]
     pub baud: u32,
     /// Read a SocketCAN interface (Linux), e.g. can0.
     #[arg(long, value_name = "IFACE", group = "source")]

@@ -14,6 +14,10 @@ pub const FORMAT_VERSION: u8 = 1;
 /// Most records one frame carries.
 pub const MAX_RECORDS: usize = 32;
 
+/// The serial link's default baud rate (bit/s, 8N1; docs/protocol.md §1.1): what a master
+/// runs at unless configured otherwise, and what `imu-cli record` and the GUI open with.
+pub const DEFAULT_BAUD: u32 = 115_200;
+
 /// Frame header length in bytes: version (1), sequence (2), timestamp (4), record count (1).
 pub const HEADER_LEN: usize = 8;
 
