@@ -1,7 +1,7 @@
 //! Set-up shared by the commands: chain, calibration and session configuration.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use imu_io::calibration::CalibrationFile;
@@ -127,14 +127,100 @@ pub fn check_output_dir(out: &Path) -> Result<()> {
 /// Refuses an output `out` that is the input file `input` itself (the same path, a link to it):
 /// writing it would destroy the recording being read.
 pub fn refuse_overwriting_input(input: &Path, out: &Path) -> Result<()> {
-    let same = imu_io::sources::same_file(input, out);
-    if same {
-        anyhow::bail!(
-            "{}: --out is the input recording itself; writing it would destroy the recording (choose another output path)",
-            out.display()
-        );
+    refuse_overwriting(&[("the input recording", input)], out)
+}
+
+/// Refuses an output `out` that is one of the files the command reads (`inputs`: what each is,
+/// for the message, and its path; the same path or a link to it): writing it would destroy it.
+pub fn refuse_overwriting(inputs: &[(&str, &Path)], out: &Path) -> Result<()> {
+    for (what, input) in inputs {
+        if imu_io::sources::same_file(input, out) {
+            anyhow::bail!(
+                "{}: --out is {what} itself; writing it would destroy it (choose another output path)",
+                out.display()
+            );
+        }
     }
     Ok(())
+}
+
+/// An output file that a failed or interrupted run never destroys: a path that does not exist
+/// yet is written in place (what was written before a failure stays readable there); an existing
+/// file is kept until the run succeeds, the new content going to a sibling
+/// `<stem>.partial.<ext>` that [`commit`](Self::commit) renames over it.
+#[derive(Debug, Clone)]
+pub struct OutputFile {
+    target: PathBuf,
+    write_to: PathBuf,
+}
+
+impl OutputFile {
+    /// The output `target` (not `-`).
+    pub fn new(target: &Path) -> Self {
+        let write_to = if target.exists() {
+            partial_path(target)
+        } else {
+            target.to_path_buf()
+        };
+        Self {
+            target: target.to_path_buf(),
+            write_to,
+        }
+    }
+
+    /// Where to write.
+    pub fn path(&self) -> &Path {
+        &self.write_to
+    }
+
+    /// The run succeeded: the written file takes the output's name.
+    pub fn commit(&self) -> Result<()> {
+        if self.write_to != self.target {
+            std::fs::rename(&self.write_to, &self.target).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: cannot replace with {}: {e}",
+                    self.target.display(),
+                    self.write_to.display()
+                )
+            })?;
+        }
+        Ok(())
+    }
+
+    /// What a failed run left, for its error message.
+    pub fn after_failure(&self) -> String {
+        if self.write_to == self.target {
+            format!(
+                "the output so far stays readable in {}",
+                self.target.display()
+            )
+        } else if self.write_to.exists() {
+            format!(
+                "{} is left as it was; the output so far is in {}",
+                self.target.display(),
+                self.write_to.display()
+            )
+        } else {
+            format!("{} is left as it was", self.target.display())
+        }
+    }
+}
+
+/// `dir/name.partial.ext` for `dir/name.ext` (`.csv.gz` counts as one extension), so that the
+/// partial file keeps a name its readers recognise.
+fn partial_path(target: &Path) -> PathBuf {
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let lower = name.to_ascii_lowercase();
+    let split = if lower.ends_with(".csv.gz") {
+        name.len() - ".csv.gz".len()
+    } else {
+        name.rfind('.').filter(|&i| i > 0).unwrap_or(name.len())
+    };
+    let (stem, ext) = name.split_at(split);
+    target.with_file_name(format!("{stem}.partial{ext}"))
 }
 
 /// Whether stderr is a terminal (progress bars, live stats).
@@ -144,3 +230,18 @@ pub fn stderr_is_terminal() -> bool {
 }
 
 pub use imu_io::mag_self_calibration::refusal_hint as mag_refusal_hint;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_files_keep_their_extension() {
+        let p = |s: &str| partial_path(Path::new(s)).display().to_string();
+        assert_eq!(p("out/est.csv"), "out/est.partial.csv");
+        assert_eq!(p("est.CSV.GZ"), "est.partial.CSV.GZ");
+        assert_eq!(p("run.mcap"), "run.partial.mcap");
+        assert_eq!(p("cal"), "cal.partial");
+        assert_eq!(p(".hidden"), ".hidden.partial");
+    }
+}

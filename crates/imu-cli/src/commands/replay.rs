@@ -17,7 +17,8 @@ use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
 use crate::common::{
-    check_output_dir, describe_chain, refuse_overwriting_input, session_config, stderr_is_terminal,
+    OutputFile, check_output_dir, describe_chain, refuse_overwriting_input, session_config,
+    stderr_is_terminal,
 };
 
 /// Where estimates go.
@@ -275,21 +276,37 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         cfg.mag_online = Some(MagOnline::default());
     }
     let mut session = Session::new(cfg, source.info(), source.csv_layout())?;
+    let to_stdout = a.out.as_ref().is_some_and(|o| o.as_os_str() == "-");
+    // A failed replay never destroys what was at the output's path (`OutputFile`).
+    let out_file = a
+        .out
+        .as_ref()
+        .filter(|_| !to_stdout)
+        .map(|o| OutputFile::new(o));
     if let Some(out) = &a.out {
         match out_kind(out)? {
             Out::Csv => {
-                let w: Box<dyn Write + Send> = if out.as_os_str() == "-" {
-                    Box::new(BufWriter::with_capacity(1 << 16, std::io::stdout()))
-                } else {
-                    let f = File::create(out)
-                        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", out.display()))?;
-                    Box::new(BufWriter::with_capacity(1 << 16, f))
+                let w: Box<dyn Write + Send> = match &out_file {
+                    None => Box::new(BufWriter::with_capacity(1 << 16, std::io::stdout())),
+                    Some(of) => {
+                        let f = File::create(of.path()).map_err(|e| {
+                            anyhow::anyhow!("{}: cannot create: {e}", of.path().display())
+                        })?;
+                        Box::new(BufWriter::with_capacity(
+                            1 << 16,
+                            NamedWriter {
+                                inner: f,
+                                path: of.path().to_path_buf(),
+                            },
+                        ))
+                    }
                 };
                 session.set_csv_output(w)?;
             }
             Out::Mcap => {
+                let path = out_file.as_ref().map_or(out.as_path(), |o| o.path());
                 let sink = McapSink::create(
-                    out,
+                    path,
                     McapOptions {
                         flush_interval: None,
                         ..McapOptions::default()
@@ -302,7 +319,15 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let bar = PassBar::new("replay", a.quiet);
     let result = drive(source.as_mut(), &mut session, |p| bar.show(p));
     bar.finish();
-    result?;
+    if let Err(e) = result {
+        return Err(match &out_file {
+            Some(of) => anyhow::anyhow!("{e:#}; {}", of.after_failure()),
+            None => e,
+        });
+    }
+    if let Some(of) = &out_file {
+        of.commit()?;
+    }
     if !a.quiet {
         for note in session.drain_notes() {
             eprintln!("{note}");
@@ -328,6 +353,12 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
                 "{}: every sample was refused ({}); for captures made by `imu-cli simulate`, pass --scenario NAME so the module hardware is known",
                 a.input.display(),
                 why.join("; ")
+            );
+        }
+        if session.sensor_stats().iter().all(|(_, st)| st.samples == 0) {
+            bail!(
+                "{}: no samples in the recording (nothing to replay)",
+                a.input.display()
             );
         }
     }
@@ -376,8 +407,34 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         }
     }
     if let Some(t) = session.error_table() {
-        let stdout = std::io::stdout();
-        print_error_table(&mut stdout.lock(), t)?;
+        if to_stdout {
+            // The estimates are on stdout: the table must not end up in them.
+            print_error_table(&mut std::io::stderr().lock(), t)?;
+        } else {
+            print_error_table(&mut std::io::stdout().lock(), t)?;
+        }
     }
     Ok(())
+}
+
+/// A file whose write errors name it (the session reports them as the estimates output's).
+struct NamedWriter {
+    inner: File,
+    path: std::path::PathBuf,
+}
+
+impl NamedWriter {
+    fn named(&self, e: std::io::Error) -> std::io::Error {
+        std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display()))
+    }
+}
+
+impl Write for NamedWriter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.inner.write(buf).map_err(|e| self.named(e))
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush().map_err(|e| self.named(e))
+    }
 }

@@ -112,17 +112,30 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         },
     };
     let sim = Simulation::new(&scenario, options)?;
+    if let Some(path) = &args.chain_out
+        && (path == out || imu_io::sources::same_file(path, out))
+    {
+        bail!(
+            "{}: --chain-out and --out name the same file",
+            path.display()
+        );
+    }
     if let Some(path) = &args.chain_out {
         std::fs::write(path, scenario.chain_toml())
             .with_context(|| format!("{}: cannot write the chain file", path.display()))?;
     }
     let period_us = (args.frame_period_ms * 1000.0).round() as u64;
-    let n = match format {
-        Format::Bin => write_bin(out, sim, period_us)?,
-        Format::Candump => write_candump(out, sim)?,
-        Format::Mcap => write_mcap(out, sim, &scenario, &options, period_us)?,
-        Format::Csv => write_csv(out, sim, &scenario, &options)?,
+    // A failed run never destroys what was at `out` (`OutputFile`).
+    let out_file = crate::common::OutputFile::new(out);
+    let path = out_file.path();
+    let written = match format {
+        Format::Bin => write_bin(path, sim, period_us),
+        Format::Candump => write_candump(path, sim),
+        Format::Mcap => write_mcap(path, sim, &scenario, &options, period_us),
+        Format::Csv => write_csv(path, sim, &scenario, &options),
     };
+    let n = written.map_err(|e| anyhow::anyhow!("{e:#}; {}", out_file.after_failure()))?;
+    out_file.commit()?;
     eprintln!(
         "simulate: {name} (seed {}) → {}: {n} module-samples from {} modules",
         args.seed,
