@@ -170,7 +170,7 @@ pub struct CalibrateArgs {
     /// Magnetometer model fitted on the --mag segment.
     #[arg(long, value_enum, default_value_t = MagFitArg::Auto, requires = "mag_segment")]
     pub mag_model: MagFitArg,
-    /// Output calibration file (TOML).
+    /// Output calibration file (TOML; `-` for stdout).
     #[arg(long, short, value_name = "CAL.toml")]
     pub out: PathBuf,
     /// Processing options (the chain gives the joints whose axes are calibrated).

@@ -49,8 +49,24 @@ pub fn parse_window(s: &str, what: &str) -> Result<(f64, f64)> {
 
 /// Entry point.
 pub fn run(a: &CalibrateArgs) -> Result<()> {
-    crate::common::check_output_dir(&a.out)?;
-    crate::common::refuse_overwriting_input(&a.input, &a.out)?;
+    let to_stdout = a.out.as_os_str() == "-";
+    if !to_stdout {
+        crate::common::check_output_dir(&a.out)?;
+        if a.out.is_dir() {
+            bail!(
+                "{}: is a directory; --out names the calibration file to write",
+                a.out.display()
+            );
+        }
+        let mut inputs = vec![("the input recording", a.input.as_path())];
+        if let Some(c) = &a.processing.chain {
+            inputs.push(("the --chain file", c.as_path()));
+        }
+        if let Some(c) = &a.processing.calibration {
+            inputs.push(("the --calibration file", c.as_path()));
+        }
+        crate::common::refuse_overwriting(&inputs, &a.out)?;
+    }
     // `--rest none`: no gyro bias or noise (e.g. a magnetometer-only calibration of a
     // recording that never rests); the file then says "unknown" for them.
     let rest = if a.rest.trim().eq_ignore_ascii_case("none") {
@@ -90,11 +106,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     let mut mags: Vec<Vec<[f32; 3]>> = Vec::new();
     let mut biases: Vec<Option<[f32; 3]>> = Vec::new();
     let mut t_first: Option<f64> = None;
+    let mut t_end = 0.0f64;
     let mut finished_rest = false;
     let mut handle = |session: &mut Session| {
         for tick in session.drain_ticks() {
             let t0 = *t_first.get_or_insert(tick.t_s);
             let t = tick.t_s - t0;
+            t_end = t_end.max(t);
             let n = tick.sensors.len();
             if calibrators.len() < n {
                 calibrators.resize_with(n, StaticCalibrator::new);
@@ -138,6 +156,21 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     }
     session.finish()?;
     handle(&mut session);
+    if t_first.is_none() {
+        bail!(
+            "{}: no samples in the recording (nothing to calibrate)",
+            a.input.display()
+        );
+    }
+    // A segment the recording does not reach is a mistake, not an empty calibration.
+    for (what, window) in [("rest", rest), ("move", mv), ("mag", mag_window)] {
+        if let Some((w0, _)) = window.filter(|(w0, _)| *w0 > t_end) {
+            bail!(
+                "{}: the --{what} segment starts at {w0:.3} s, after the recording ends ({t_end:.3} s from its first sample)",
+                a.input.display()
+            );
+        }
+    }
     if let (false, Some((_, r1))) = (finished_rest, rest) {
         eprintln!("note: the recording ends before the rest segment does ({r1:.3} s)");
     }
@@ -260,11 +293,26 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
         }
     }
     hinge_axes_from_motion(a, axis_cfg, &mut file)?;
-    std::fs::write(&a.out, file.to_toml())
-        .with_context(|| format!("{}: cannot write", a.out.display()))?;
+    if to_stdout {
+        use std::io::Write;
+        std::io::stdout()
+            .write_all(file.to_toml().as_bytes())
+            .context("stdout: cannot write the calibration")?;
+    } else {
+        // Written whole, then renamed over an existing file: a failed write never leaves a
+        // truncated calibration in its place.
+        let out = crate::common::OutputFile::new(&a.out);
+        std::fs::write(out.path(), file.to_toml())
+            .with_context(|| format!("{}: cannot write", out.path().display()))?;
+        out.commit()?;
+    }
     eprintln!(
         "wrote {} ({} sensor(s), {} joint axis/axes)",
-        a.out.display(),
+        if to_stdout {
+            "the calibration to stdout".to_string()
+        } else {
+            a.out.display().to_string()
+        },
         file.sensor.len(),
         file.joint.len()
     );
