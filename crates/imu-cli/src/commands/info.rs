@@ -137,10 +137,31 @@ pub fn run(a: &InfoArgs) -> Result<()> {
             }
         }
     };
-    let mut session = Session::new(cfg, info.clone(), source.csv_layout())?;
+    let had_chain = cfg.chain.is_some();
+    let mut session = Session::new(cfg.clone(), info.clone(), source.csv_layout())?;
     let bar = super::replay::PassBar::new("reading", false);
-    let read = super::replay::drive(source.as_mut(), &mut session, |p| bar.show(p));
+    let mut read = super::replay::drive(source.as_mut(), &mut session, |p| bar.show(p));
     bar.finish();
+    // A recorded chain that names a sensor the recording lacks (recorded with a wrong chain):
+    // the recording itself is still described, without it.
+    if let Err(e) = &read
+        && had_chain
+        && matches!(
+            e.downcast_ref::<imu_io::Error>(),
+            Some(imu_io::Error::MissingSensor { .. })
+        )
+    {
+        eprintln!("note: ignoring the recorded chain: {e:#}");
+        source = open_file(&a.file)?;
+        session = Session::new(
+            SessionConfig { chain: None, ..cfg },
+            info.clone(),
+            source.csv_layout(),
+        )?;
+        let bar = super::replay::PassBar::new("reading", false);
+        read = super::replay::drive(source.as_mut(), &mut session, |p| bar.show(p));
+        bar.finish();
+    }
     read?;
     writeln!(out, "source: {} {}", info.kind, info.name)?;
     for (k, v) in &info.settings {

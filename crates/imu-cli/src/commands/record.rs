@@ -86,7 +86,17 @@ fn stats_line(session: &Session, prev: &mut Rates) -> String {
 
 /// Entry point.
 pub fn run(a: &RecordArgs) -> Result<()> {
-    if a.out.extension().and_then(|e| e.to_str()) != Some("mcap") {
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    if !a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+    {
         bail!(
             "{}: record writes MCAP; the output must end in .mcap",
             a.out.display()
@@ -113,6 +123,16 @@ pub fn run(a: &RecordArgs) -> Result<()> {
             let origin = format!("<chain of scenario {name}>");
             cfg.chain = Some(parse_chain(Path::new(&origin), chain_toml)?);
         }
+    }
+    if let (Some((_, _, pipelines)), Some(chain)) = (&sim, &cfg.chain) {
+        // The simulator's modules are known before the first sample: a chain naming a sensor
+        // they lack is refused before the output is created (live sources can only tell once
+        // their modules have been heard).
+        let names: Vec<String> = pipelines
+            .keys()
+            .map(|&id| chain.module_sensor_name(id))
+            .collect();
+        chain.match_sensors(&names)?;
     }
     if a.mag_calibration != MagSelfCalibration::Off {
         cfg.mag_online = Some(MagOnline::default());
@@ -177,7 +197,12 @@ pub fn run(a: &RecordArgs) -> Result<()> {
     if live && tty {
         eprintln!();
     }
-    result?;
+    if let Err(e) = result {
+        return Err(anyhow::anyhow!(
+            "{e:#}; what was recorded until then stays readable in {}",
+            a.out.display()
+        ));
+    }
     closed?;
     if live {
         let link = session.link_stats();
