@@ -1253,6 +1253,25 @@ impl Session {
             }
         }
         self.segment_sensor = self.chain.match_sensors(&names)?;
+        if let Some(cal) = &self.cfg.calibration {
+            // Entries for what the recording or the chain lacks are not applied; say so (a
+            // calibration of another rig, or a renamed sensor, would otherwise go unnoticed).
+            for name in cal.sensor.keys().filter(|n| !names.contains(n)) {
+                self.notes.push(format!(
+                    "note: the calibration's sensor '{name}' is not in the recording (it has: {}); its calibration is not applied",
+                    names.join(", ")
+                ));
+            }
+            for name in cal
+                .joint
+                .keys()
+                .filter(|n| self.chain.spec.joint_index(n).is_none())
+            {
+                self.notes.push(format!(
+                    "note: the calibration's joint '{name}' is not in the chain; its axis is not applied"
+                ));
+            }
+        }
         let mut tracker =
             Tracker::new(&self.chain.spec, &self.cfg.tracker).map_err(|e| Error::Core {
                 origin: self.chain.path.display().to_string(),
