@@ -342,3 +342,67 @@ fn port_errors_are_clear() {
     let e = record_fails("--sim", "chain5", &d.join("x.csv"));
     assert!(e.contains("must end in .mcap"), "{e}");
 }
+
+/// A live source is only known once its modules are heard: a chain naming a sensor they lack
+/// fails then. What was recorded until then stays readable, and `info` still describes it
+/// (without the wrong chain it recorded).
+#[test]
+fn a_live_recording_with_a_wrong_chain_fails_and_stays_readable() {
+    let d = tmp("pty-wrong-chain");
+    let cap = d.join("cap.bin");
+    simulate("fanuc-exp2", 4.0, &cap);
+    let wrong = d.join("knee.toml");
+    std::fs::write(
+        &wrong,
+        "[[segment]]\nname = \"thigh\"\nsensor = \"femur\"\n\n[[segment]]\nname = \"shank\"\nsensor = \"tibia\"\n\n[[joint]]\nname = \"knee\"\nparent = \"thigh\"\nchild = \"shank\"\nkind = \"hinge\"\n",
+    )
+    .unwrap();
+    let Some(pty) = pty_pair(&d) else { return };
+    let rec = d.join("rec.mcap");
+    let port = pty.output.to_str().unwrap().to_string();
+    let recorder = Command::new(bin())
+        .args(["record", "--serial", &port, "--out", rec.to_str().unwrap()])
+        .args([
+            "--chain",
+            wrong.to_str().unwrap(),
+            "--scenario",
+            "fanuc-exp2",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::fs::metadata(&rec).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "recorder did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let bytes = std::fs::read(&cap).unwrap();
+    let mut tty = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&pty.input)
+        .unwrap();
+    // Written while the recorder runs; it stops reading at the error.
+    let _ = tty.write_all(&bytes);
+    let _ = tty.flush();
+    let out = recorder.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("segment 'thigh' uses sensor 'femur', which the recording lacks")
+            && stderr.contains("what was recorded until then stays readable in"),
+        "{stderr}"
+    );
+    let (info, info_err) = ok_output(&["info", rec.to_str().unwrap()]);
+    assert!(
+        info_err.contains("note: ignoring the recorded chain"),
+        "{info_err}"
+    );
+    assert!(
+        info.contains("/raw/serial") && info.contains("m2"),
+        "{info}"
+    );
+}
