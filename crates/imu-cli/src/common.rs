@@ -101,6 +101,9 @@ pub fn session_config(p: &ProcessingArgs, source: &dyn Source) -> Result<Session
 
 /// The chain, for messages.
 pub fn describe_chain(c: &LoadedChain) -> String {
+    if c.spec.joint_count() == 0 {
+        return format!("none ({} independent sensor(s))", c.spec.segment_count());
+    }
     format!(
         "{} segment(s), {} joint(s)",
         c.spec.segment_count(),

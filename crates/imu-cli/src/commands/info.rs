@@ -247,9 +247,9 @@ fn magnetometers(out: &mut dyn Write, session: &Session) -> Result<()> {
                     MagModel::HardAndSoftIron => "hard and soft iron",
                     _ => "hard iron",
                 },
-                f.hard_iron[0],
-                f.hard_iron[1],
-                f.hard_iron[2],
+                no_minus_zero(f.hard_iron[0]),
+                no_minus_zero(f.hard_iron[1]),
+                no_minus_zero(f.hard_iron[2]),
                 100.0 * f.offset_sd_rel,
                 100.0 * f.residual_rel
             ),
@@ -266,6 +266,11 @@ fn magnetometers(out: &mut dyn Write, session: &Session) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// `x`, or 0 when it prints as zero at 4 decimals (not "-0.0000").
+fn no_minus_zero(x: f32) -> f32 {
+    if x.abs() < 5e-5 { 0.0 } else { x }
 }
 
 /// Entry point of `ports`.
