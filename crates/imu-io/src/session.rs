@@ -2348,7 +2348,7 @@ impl Session {
     }
 }
 
-/// The MCAP `hinge-axes` metadata record of one estimated hinge.
+/// The MCAP `mag-calibration` metadata record of one live magnetometer fit.
 fn mag_metadata(done: &OnlineMagFit) -> BTreeMap<String, String> {
     let v = |a: [f32; 3]| format!("[{}, {}, {}]", a[0], a[1], a[2]);
     let f = &done.fit;
