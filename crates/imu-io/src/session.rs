@@ -581,6 +581,28 @@ pub struct LinkStats {
     pub last_error: Option<String>,
 }
 
+/// The serial link's counters as of one decoded frame: what `/stats` reports with the samples of
+/// that frame (a read delivers a chunk of frames, decoded before any of their samples is
+/// processed, so the running totals are ahead of the samples).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct LinkCounts {
+    bytes: u64,
+    frames: u64,
+    crc_errors: u64,
+    decode_errors: u64,
+}
+
+impl LinkCounts {
+    fn of(stats: &LinkStats) -> Self {
+        Self {
+            bytes: stats.bytes,
+            frames: stats.frames,
+            crc_errors: stats.crc_errors,
+            decode_errors: stats.decode_errors,
+        }
+    }
+}
+
 /// How far a pass over a recording has got, for a progress bar ([`Session::feed_all`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PassProgress {
@@ -867,8 +889,9 @@ enum Input {
     Si(ImuSample),
 }
 
-/// Inputs of one group, whether the group ends a tick, and the row time.
-type Group = (Vec<(usize, Input)>, bool, Option<f64>);
+/// Inputs of one group, whether the group ends a tick, the row time, and the link counters as
+/// of the group's frame.
+type Group = (Vec<(usize, Input)>, bool, Option<f64>, LinkCounts);
 
 #[derive(Debug)]
 enum Phase {
@@ -912,7 +935,11 @@ pub struct Session {
     /// records of the frames decoded from one event, each frame's end in it, and the
     /// per-sensor inputs made from them.
     serial_records: Vec<ModuleRecord>,
-    serial_frame_ends: Vec<usize>,
+    /// Per decoded frame of the event: the end of its records in `serial_records`, and the link
+    /// counters as of that frame.
+    serial_frame_ends: Vec<(usize, LinkCounts)>,
+    /// The link counters of the frame whose samples are being processed (`/stats`).
+    link_at_frame: LinkCounts,
     serial_inputs: Vec<(usize, Input)>,
     first_t_ns: Option<u64>,
     errors: ErrorTable,
@@ -996,6 +1023,7 @@ impl Session {
             pending_raw: Vec::new(),
             serial_records: Vec::new(),
             serial_frame_ends: Vec::new(),
+            link_at_frame: LinkCounts::default(),
             serial_inputs: Vec::new(),
             first_t_ns: None,
             errors: ErrorTable::default(),
@@ -1767,6 +1795,7 @@ impl Session {
             SourceEvent::Idle => Ok(()),
             SourceEvent::SerialBytes { t_ns, bytes } => {
                 let _ = t_ns; // the recording timeline is the master clock; see the module doc
+                let bytes_before = self.stats.bytes;
                 self.stats.bytes += bytes.len() as u64;
                 // Every frame of the event is decoded first (link stats and the MCAP raw-bytes
                 // time come before any of its samples is processed), into buffers reused from
@@ -1781,7 +1810,14 @@ impl Session {
                         Feed::NeedMore => break,
                         Feed::Frame { frame, rest: r, .. } => {
                             records.extend_from_slice(&frame.records);
-                            ends.push(records.len());
+                            let ds = self.decoder.stats();
+                            let counts = LinkCounts {
+                                bytes: bytes_before + (bytes.len() - r.len()) as u64,
+                                frames: ds.frames,
+                                crc_errors: u64::from(ds.bad_crc),
+                                decode_errors: ds.errors(),
+                            };
+                            ends.push((records.len(), counts));
                             rest = r;
                         }
                         Feed::Error { error, rest: r } => {
@@ -1815,10 +1851,12 @@ impl Session {
                     }
                 }
                 let mut start = 0;
-                for &end in &ends {
+                for &(end, counts) in &ends {
+                    self.link_at_frame = counts;
                     self.push_group(inputs.get(start..end).unwrap_or(&[]), true, None)?;
                     start = end;
                 }
+                self.link_at_frame = LinkCounts::of(&self.stats);
                 self.serial_records = records;
                 self.serial_frame_ends = ends;
                 self.serial_inputs = inputs;
@@ -1826,6 +1864,7 @@ impl Session {
             }
             SourceEvent::Can(f) => {
                 self.stats.can_frames += 1;
+                self.link_at_frame = LinkCounts::of(&self.stats);
                 let rx = f.t_us as u32;
                 let mut rx_clock = self.can_clock;
                 self.raw_t_ns = self.raw_t_ns.max(rx_clock.unwrap(rx).saturating_mul(1000));
@@ -1883,12 +1922,12 @@ impl Session {
             let t_now = inputs.iter().map(|(_, i)| input_t_us(i)).max();
             if let Some(t) = t_now {
                 let first = *t_first_us.get_or_insert(t);
-                buffer.push_back((inputs.to_vec(), closes_tick, t_s));
+                buffer.push_back((inputs.to_vec(), closes_tick, t_s, self.link_at_frame));
                 if (t.saturating_sub(first)) as f64 * 1e-6 >= self.cfg.discovery_s {
                     self.end_discovery()?;
                 }
             } else {
-                buffer.push_back((inputs.to_vec(), closes_tick, t_s));
+                buffer.push_back((inputs.to_vec(), closes_tick, t_s, self.link_at_frame));
             }
             return Ok(());
         }
@@ -1910,9 +1949,12 @@ impl Session {
             self.chain.match_sensors(&names)?;
         }
         self.start()?;
-        for (inputs, closes, t_s) in buffer {
+        let now = self.link_at_frame;
+        for (inputs, closes, t_s, link) in buffer {
+            self.link_at_frame = link;
             self.process_group(&inputs, closes, t_s)?;
         }
+        self.link_at_frame = now;
         Ok(())
     }
 
@@ -2157,33 +2199,12 @@ impl Session {
                 m.write_transforms(t_ns, &transforms)?;
             }
             if t_ns >= self.last_stats_t_ns + 1_000_000_000 {
-                let dt_s = (t_ns - self.last_stats_t_ns) as f64 * 1e-9;
-                let first = self.last_stats_t_ns == 0;
-                self.last_stats_t_ns = t_ns;
-                let msg = LinkStatsMsg {
-                    bytes: self.stats.bytes,
-                    frames: self.stats.frames,
-                    crc_errors: self.stats.crc_errors,
-                    decode_errors: self.stats.decode_errors,
-                    modules: self
-                        .sensors
-                        .iter_mut()
-                        .map(|s| {
-                            let rate_hz = if first {
-                                0.0
-                            } else {
-                                s.window_samples as f64 / dt_s
-                            };
-                            s.window_samples = 0;
-                            ModuleStatsMsg {
-                                sensor: s.name.clone(),
-                                samples: s.stats.samples,
-                                drops: s.stats.drops,
-                                rate_hz,
-                            }
-                        })
-                        .collect(),
-                };
+                let msg = Self::stats_msg(
+                    &mut self.sensors,
+                    &mut self.last_stats_t_ns,
+                    t_ns,
+                    self.link_at_frame,
+                );
                 m.write_stats(t_ns, &msg)?;
             }
         }
@@ -2343,8 +2364,57 @@ impl Session {
             for early in self.pending_raw.drain(..) {
                 m.write_serial_bytes(self.raw_t_ns, &early)?;
             }
+            // The totals at the close, whatever the time since the last per-second message.
+            let t_ns = self.last_t_ns.max(self.last_stats_t_ns);
+            if t_ns > 0 {
+                let msg = Self::stats_msg(
+                    &mut self.sensors,
+                    &mut self.last_stats_t_ns,
+                    t_ns,
+                    LinkCounts::of(&self.stats),
+                );
+                m.write_stats(t_ns, &msg)?;
+            }
         }
         Ok(self.mcap.take())
+    }
+}
+
+impl Session {
+    /// The `/stats` message at `t_ns` with the link counters `link`; each module's rate is over
+    /// the time since the previous message (`last_t_ns`, updated; 0 at the first).
+    fn stats_msg(
+        sensors: &mut [SensorState],
+        last_t_ns: &mut u64,
+        t_ns: u64,
+        link: LinkCounts,
+    ) -> LinkStatsMsg {
+        let first = *last_t_ns == 0;
+        let dt_s = t_ns.saturating_sub(*last_t_ns) as f64 * 1e-9;
+        *last_t_ns = t_ns;
+        LinkStatsMsg {
+            bytes: link.bytes,
+            frames: link.frames,
+            crc_errors: link.crc_errors,
+            decode_errors: link.decode_errors,
+            modules: sensors
+                .iter_mut()
+                .map(|s| {
+                    let rate_hz = if first || dt_s <= 0.0 {
+                        0.0
+                    } else {
+                        s.window_samples as f64 / dt_s
+                    };
+                    s.window_samples = 0;
+                    ModuleStatsMsg {
+                        sensor: s.name.clone(),
+                        samples: s.stats.samples,
+                        drops: s.stats.drops,
+                        rate_hz,
+                    }
+                })
+                .collect(),
+        }
     }
 }
 
@@ -2559,6 +2629,72 @@ mod tests {
         assert!(r9[1] > 170.0 && r9[0] > 170.0, "raw {r9:?}");
         assert_eq!(six.six_d_names(), vec!["a"]);
         assert!(nine.six_d_names().is_empty());
+    }
+
+    /// Every `/stats` message counts the link up to the frame whose samples it counts (the bytes
+    /// arrive in chunks of ~100 frames, decoded before their samples are processed), so frames
+    /// and each module's samples agree in every message; the last one, at the close, has the
+    /// totals.
+    #[test]
+    fn stats_messages_count_the_link_with_the_samples_and_end_with_the_totals() {
+        use crate::sim_source::SimSource;
+        use crate::sources::Source;
+        let path = std::env::temp_dir().join(format!("imu-io-stats-{}.mcap", std::process::id()));
+        let mut src = SimSource::new("fanuc-exp2", 1, Some(4.5), false).unwrap();
+        let mut cfg = SessionConfig {
+            module_pipelines: src.module_pipelines(),
+            ..SessionConfig::default()
+        };
+        cfg.chain = Some(
+            crate::chain_toml::parse_chain(std::path::Path::new("sim.toml"), &src.chain_toml())
+                .unwrap(),
+        );
+        let mut session = Session::new(cfg, src.info(), None).unwrap();
+        session
+            .set_mcap_output(
+                McapSink::create(&path, crate::mcap_io::McapOptions::default()).unwrap(),
+            )
+            .unwrap();
+        // The link's bytes as a file or a port delivers them: in chunks of many frames.
+        let mut wire = Vec::new();
+        while let Some(ev) = src.next_event(std::time::Duration::ZERO).unwrap() {
+            if let SourceEvent::SerialBytes { bytes, .. } = ev {
+                wire.extend_from_slice(&bytes);
+            }
+        }
+        for chunk in wire.chunks(4096) {
+            session
+                .feed(SourceEvent::SerialBytes {
+                    t_ns: None,
+                    bytes: chunk.to_vec(),
+                })
+                .unwrap();
+        }
+        session.finish().unwrap().unwrap().finish().unwrap();
+        let link = session.link_stats().clone();
+        let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let mut stats = Vec::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic == "/stats" {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                stats.push(v);
+            }
+        }
+        assert!(stats.len() >= 5, "{}", stats.len());
+        for v in &stats {
+            let frames = v["frames"].as_u64().unwrap();
+            // (The thesis network's modules sample on their own clocks: a frame carries 0–2
+            // records of a module, so the counts differ by a few; a chunk ahead is ~100.)
+            for module in v["modules"].as_array().unwrap() {
+                let samples = module["samples"].as_u64().unwrap();
+                assert!(frames.abs_diff(samples) <= 5, "{v}");
+            }
+        }
+        let last = stats.last().unwrap();
+        assert_eq!(last["bytes"].as_u64().unwrap(), link.bytes, "{last}");
+        assert_eq!(last["frames"].as_u64().unwrap(), link.frames, "{last}");
     }
 
     /// A sensor's first magnetometer reading ends its 6D scoring: from then on it is scored as
