@@ -276,3 +276,31 @@ fn sigterm_closes_the_recording_like_ctrl_c() {
         "{info}"
     );
 }
+
+#[test]
+fn an_empty_mcap_and_a_chain_given_as_calibration_say_what_they_are() {
+    let d = tmp("outputs-wrong-inputs");
+    let empty = d.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    for cmd in ["info", "replay"] {
+        let e = fails(&[cmd, empty.to_str().unwrap()]);
+        assert!(
+            e.contains("empty.mcap") && e.contains("empty file (0 bytes)"),
+            "{e}"
+        );
+    }
+    let rec = d.join("rec.csv");
+    std::fs::write(&rec, csv_recording(3.0, false)).unwrap();
+    let chain = d.join("chain.toml");
+    std::fs::write(&chain, "[[segment]]\nname = \"body\"\nsensor = \"a\"\n").unwrap();
+    let e = fails(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--calibration",
+        chain.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("chain.toml: this is a chain file") && e.contains("give it as --chain"),
+        "{e}"
+    );
+}

@@ -164,6 +164,19 @@ impl CalibrationFile {
 
     /// Parses TOML text; `path` is used in messages.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        if let Ok(v) = text.parse::<toml::Table>()
+            && !v.contains_key("format")
+            && (v.contains_key("segment") || v.contains_key("joint"))
+        {
+            return Err(Error::Toml {
+                path: path.to_path_buf(),
+                line: None,
+                key: String::new(),
+                message: format!(
+                    "this is a chain file (it has [[segment]] / [[joint]] tables), not a calibration (format = \"{FORMAT}\"); give it as --chain"
+                ),
+            });
+        }
         let f: Self = toml::from_str(text).map_err(|e| Error::Toml {
             path: path.to_path_buf(),
             line: e.span().map(|s| line_of(text, s.start)),
@@ -336,6 +349,18 @@ mod tests {
             .to_string();
         assert!(
             e.contains("sensor.imu.mag_hard_iron") && e.contains("finite"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_chain_file_given_as_calibration_is_named_as_such() {
+        let chain = "[[segment]]\nname = \"thigh\"\nsensor = \"femur\"\n\n[[joint]]\nname = \"knee\"\nparent = \"thigh\"\nchild = \"shank\"\nkind = \"hinge\"\naxis = [0.0, 1.0, 0.0]\n";
+        let e = CalibrationFile::parse(Path::new("knee.toml"), chain)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("knee.toml: this is a chain file") && e.contains("give it as --chain"),
             "{e}"
         );
     }

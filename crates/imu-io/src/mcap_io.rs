@@ -681,9 +681,15 @@ impl McapReader {
         // No record can be longer than the file: a corrupt length field must not make the
         // reader try to allocate it.
         let ends_with_magic = ends_with_mcap_magic(&path);
-        let limit = file.metadata().map_or(usize::MAX, |m| {
-            usize::try_from(m.len()).unwrap_or(usize::MAX)
-        });
+        let len = file.metadata().map(|m| m.len()).ok();
+        if len == Some(0) {
+            return Err(Error::Mcap {
+                path,
+                byte_offset: 0,
+                message: "empty file (0 bytes): not an MCAP recording".into(),
+            });
+        }
+        let limit = len.map_or(usize::MAX, |n| usize::try_from(n).unwrap_or(usize::MAX));
         Ok(Self {
             path,
             input: BufReader::with_capacity(1 << 16, file),
