@@ -921,13 +921,18 @@ fn fanuc_exp(n: usize, rng: &mut Xoshiro256PlusPlus) -> Scenario {
                 ),
                 _ => (joint_truth(4), Estimate::HingeAngle { joint: 0 }),
             };
-            // For exp 3 the joint-1 row is shown as yaw of origin 1 (= −J1); keep the joint
-            // label.
+            // For exp 3 the joint-1 row is shown as yaw of origin 1 (= −J1), as the thesis's
+            // table does; the label says so ("-Joint 1": yaw of origin 1).
             let sign = if j == 0 { -1.0 } else { 1.0 };
+            let label = if j == 0 {
+                "-Joint 1".to_string()
+            } else {
+                format!("Joint {}", j + 1)
+            };
             Quantity {
                 thesis_deg: e.sensor_rows[row].iter().map(|v| v * sign).collect(),
                 commanded_deg: vals.iter().map(|v| v * sign).collect(),
-                ..quantity(format!("Joint {}", j + 1), truth, estimate)
+                ..quantity(label, truth, estimate)
             }
         })
         .collect();
