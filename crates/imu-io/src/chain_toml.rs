@@ -182,6 +182,8 @@ pub fn parse_chain(path: &Path, text: &str) -> Result<LoadedChain> {
     let joint_line = |i: usize| file.joint.get(i).map(|s| line_of(text, s.span().start));
     let map_chain = |e: ChainError| -> Error {
         let (line, key) = chain_error_location(&e, &file, &seg_line, &joint_line);
+        // The key's own line when the table writes it (else the table's).
+        let line = key_line(text, &file, &key).or(line);
         toml_err(line, key, e.to_string())
     };
     let mut modules = Vec::new();
@@ -382,6 +384,36 @@ pub(crate) fn key_of(e: &toml::de::Error, text: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The 1-based line of `key` (`segment[i].field` or `joint[i].field`) inside its table in
+/// `text`, when the table writes that field (a dotted or inline-table spelling is not found:
+/// the caller keeps the table's line).
+fn key_line(text: &str, file: &ChainFile, key: &str) -> Option<u64> {
+    let (kind, rest) = key.split_once('[')?;
+    let (index, field) = rest.split_once("].")?;
+    let index: usize = index.parse().ok()?;
+    let span = match kind {
+        "segment" => file.segment.get(index)?.span(),
+        "joint" => file.joint.get(index)?.span(),
+        _ => return None,
+    };
+    // (The span covers the `[[joint]]` header: the table runs from it to the next header.)
+    let table = text.get(span.start..)?;
+    let mut offset = 0;
+    for (k, line) in table.split_inclusive('\n').enumerate() {
+        let t = line.trim_start();
+        if k > 0 && t.starts_with('[') {
+            break;
+        }
+        if let Some(after) = t.strip_prefix(field)
+            && after.trim_start().starts_with('=')
+        {
+            return Some(line_of(text, span.start + offset));
+        }
+        offset += line.len();
+    }
+    None
+}
+
 fn chain_error_location(
     e: &ChainError,
     file: &ChainFile,
@@ -559,19 +591,19 @@ axis = [1.0, 0.0, 0.0]
         assert!(e.starts_with("c.toml:17: key 'joint[0].kind'"), "{e}");
         let e = err(&GOOD.replace("child = \"forearm\"", "child = \"hand\""));
         assert!(
-            e.starts_with("c.toml:13: key 'joint[0].child'") && e.contains("hand"),
+            e.starts_with("c.toml:16: key 'joint[0].child'") && e.contains("hand"),
             "{e}"
         );
         let e = err(&GOOD.replace("axis = [1.0, 0.0, 0.0]", "axis = [0.0, 0.0, 0.0]"));
         assert!(
-            e.contains("key 'joint[0].axis'") && e.contains("zero"),
+            e.starts_with("c.toml:18: key 'joint[0].axis'") && e.contains("zero"),
             "{e}"
         );
         let e = err(&GOOD.replace(
             "mount = [1.0, 0.0, 0.0, 0.0]",
             "mount = [2.0, 0.0, 0.0, 0.0]",
         ));
-        assert!(e.starts_with("c.toml:7: key 'segment[1].mount'"), "{e}");
+        assert!(e.starts_with("c.toml:10: key 'segment[1].mount'"), "{e}");
         let e = err(&GOOD.replace("length = 0.30", "length = \"long\""));
         assert!(e.starts_with("c.toml:11"), "{e}");
         // A syntax error names its line; the tokens the parser expected are no key.
