@@ -87,6 +87,18 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
     if rest.is_none() && mv.is_none() && mag_window.is_none() {
         bail!("--rest none without --move or --mag: nothing to calibrate");
     }
+    // (`ProcessingArgs` is shared with replay and record; two of its options mean nothing here.)
+    if let Some(c) = &a.processing.calibration {
+        eprintln!(
+            "note: calibrate measures from scratch: --calibration {} is not used",
+            c.display()
+        );
+    }
+    if a.processing.mag_heading {
+        eprintln!(
+            "note: --mag-heading changes only the tracking of spherical joints; it has no effect on calibrate"
+        );
+    }
     let mut source = open_file(&a.input)?;
     let mut cfg = session_config(&a.processing, source.as_ref())?;
     cfg.collect_ticks = true;
