@@ -1,101 +1,32 @@
 //! Set-up shared by the commands: chain, calibration and session configuration.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use imu_io::calibration::CalibrationFile;
-use imu_io::chain_toml::{LoadedChain, load_chain, parse_chain};
+use anyhow::Result;
+use imu_io::chain_toml::LoadedChain;
 use imu_io::session::SessionConfig;
+use imu_io::setup::ProcessingOptions;
 use imu_io::sources::Source;
 
 use crate::cli::ProcessingArgs;
 
 /// Builds the session configuration from the options and what the source says about itself
-/// (MCAP metadata: the recorded chain, calibration and simulator scenario).
+/// (MCAP metadata: the recorded chain, calibration and simulator scenario), by the set-up every
+/// front end shares (`imu_io::setup::session_config`); recordings name `imu-cli` as their tool.
 pub fn session_config(p: &ProcessingArgs, source: &dyn Source) -> Result<SessionConfig> {
-    let mut cfg = SessionConfig::default();
-    let method = if p.method == "thesis" {
-        imu_sim::eval::Method::Thesis
-    } else {
-        imu_sim::eval::Method::Best
-    };
-    if method == imu_sim::eval::Method::Thesis {
-        cfg.tracker = imu_core::tracker::TrackerConfig::thesis();
-        // The thesis's module pipeline: plain median(3), fixed calibration bias.
-        cfg.pipeline = imu_core::pipeline::PipelineConfig::thesis();
-    }
-    let meta: BTreeMap<&str, &BTreeMap<String, String>> = source
-        .metadata()
-        .iter()
-        .map(|(k, v)| (k.as_str(), v))
-        .collect();
-    let scenario_name = p.scenario.clone().or_else(|| {
-        meta.get("simulation")
-            .and_then(|m| m.get("scenario").cloned())
-            .or_else(|| {
-                meta.get("imu-chain")
-                    .and_then(|m| m.get("scenario").cloned())
-            })
-            .or_else(|| {
-                meta.get("imu-chain")
-                    .and_then(|m| m.get("source.scenario").cloned())
-            })
-    });
-    let mut scenario_chain = None;
-    if let Some(name) = &scenario_name {
-        let sc = imu_sim::Scenario::by_name(name, 1).map_err(|e| anyhow::anyhow!("{e}"))?;
-        for s in &sc.sensors {
-            cfg.module_pipelines.insert(
-                s.module_id,
-                imu_sim::eval::pipeline_config(&s.hardware, method),
-            );
-        }
-        scenario_chain = Some(sc.chain_toml());
-        cfg.metadata.insert("scenario".into(), name.clone());
-    }
-    let method_name = if method == imu_sim::eval::Method::Thesis {
-        "thesis"
-    } else {
-        "best"
-    };
-    cfg.metadata.insert("method".into(), method_name.into());
-    if p.mag_heading {
-        cfg.tracker.fusion_mag_heading = true;
-        cfg.metadata.insert("mag_heading".into(), "true".into());
-    }
-    cfg.chain = match &p.chain {
-        Some(path) => Some(load_chain(path)?),
-        None => match meta.get("chain").and_then(|m| m.get("toml")) {
-            Some(text) if !text.trim().is_empty() => Some(parse_chain(
-                Path::new("<chain recorded in the MCAP file>"),
-                text,
-            )?),
-            _ => match &scenario_chain {
-                Some(text) if p.scenario.is_some() => {
-                    Some(parse_chain(Path::new("<scenario chain>"), text)?)
-                }
-                _ => None,
-            },
+    let options = ProcessingOptions {
+        chain: p.chain.clone(),
+        calibration: p.calibration.clone(),
+        scenario: p.scenario.clone(),
+        method: if p.method == "thesis" {
+            imu_sim::eval::Method::Thesis
+        } else {
+            imu_sim::eval::Method::Best
         },
+        mag_heading: p.mag_heading,
     };
-    // Independent 3-axis sensors under the best method: each sensor's orientation filter tracks
-    // its own gyro bias (see `SessionConfig::lone_bias_from_filter`).
-    cfg.lone_bias_from_filter = method == imu_sim::eval::Method::Best;
-    cfg.calibration = match &p.calibration {
-        Some(path) => Some(
-            CalibrationFile::load(path)
-                .with_context(|| format!("loading {}", path.display()))?
-                .0,
-        ),
-        None => match meta.get("calibration").and_then(|m| m.get("toml")) {
-            Some(text) => Some(CalibrationFile::parse(
-                Path::new("<calibration recorded in the MCAP file>"),
-                text,
-            )?),
-            None => None,
-        },
-    };
+    let mut cfg = imu_io::setup::session_config(&options, source.metadata())?;
+    cfg.tool = "imu-cli".to_string();
     Ok(cfg)
 }
 

@@ -9,6 +9,7 @@ pub mod imu_csv;
 pub mod mag_self_calibration;
 pub mod mcap_io;
 pub mod session;
+pub mod setup;
 pub mod sim_source;
 pub mod sources;
 

@@ -108,6 +108,10 @@ pub struct SessionConfig {
     /// the calibration file's correction applies. What `imu-cli record` and the GUI's live
     /// sources do; a file's replay calibrates from the whole file first instead.
     pub mag_online: Option<MagOnline>,
+    /// The program that writes the session's recording: the `tool` entry of the MCAP
+    /// `imu-chain` metadata record (`imu-cli`, `imu-gui`; `imu-io` unless a front end names
+    /// itself).
+    pub tool: String,
 }
 
 /// Live magnetometer calibration ([`SessionConfig::mag_online`]): every sensor whose
@@ -325,6 +329,7 @@ impl Default for SessionConfig {
             lone_bias_from_filter: false,
             collect_mag: false,
             mag_online: None,
+            tool: "imu-io".to_string(),
         }
     }
 }
@@ -1047,7 +1052,7 @@ impl Session {
     /// returned (finish it to close that file).
     pub fn set_mcap_output(&mut self, mut sink: McapSink) -> Result<Option<McapSink>> {
         let mut meta = BTreeMap::from([
-            ("tool".to_string(), "imu-cli".to_string()),
+            ("tool".to_string(), self.cfg.tool.clone()),
             (
                 "tool_version".to_string(),
                 env!("CARGO_PKG_VERSION").to_string(),
