@@ -22,10 +22,11 @@ use imu_core::pipeline::TimeUnwrapper;
 use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
-use imu_io::chain_toml::{LoadedChain, load_chain, parse_chain};
+use imu_io::chain_toml::{LoadedChain, parse_chain};
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{Session, SessionConfig, Tick};
+use imu_io::session::{Session, Tick};
+use imu_io::setup::ProcessingOptions;
 use imu_io::sim_source::SimSource;
 use imu_io::sources::{Source, SourceEvent};
 
@@ -162,12 +163,14 @@ struct Opened {
     mag_calibrated: Vec<(String, SensorCalibration, String)>,
 }
 
-/// Opens the request's source and a session for it; `live` holds sensor calibrations made in
-/// the app so far, which override the request's calibration file (a session re-opened by a
-/// backward seek keeps them). With `mag_pass`, a recording's magnetometers that no calibration
-/// corrects are first calibrated from its own motion, as `imu-cli replay` does
-/// (`imu_io::mag_self_calibration`), reporting the pass's progress there; when that says stop,
-/// the opening fails with a message saying so.
+/// Opens the request's source and a session for it, configured as `imu-cli` does
+/// (`imu_io::setup::session_config`): the request's chain and calibration, else those recorded
+/// in the file, and the module hardware of the simulator scenario a recording names. `live`
+/// holds sensor calibrations made in the app so far, which override both calibrations (a
+/// session re-opened by a backward seek keeps them). With `mag_pass`, a recording's
+/// magnetometers that no calibration corrects are first calibrated from its own motion, as
+/// `imu-cli replay` does (`imu_io::mag_self_calibration`), reporting the pass's progress there;
+/// when that says stop, the opening fails with a message saying so.
 fn open_parts(
     req: &ConnectRequest,
     live: &CalibrationFile,
@@ -175,85 +178,23 @@ fn open_parts(
 ) -> Result<Opened, FeedError> {
     let mut mag_calibrated = Vec::new();
     let label = req.source.label();
-    let mut cfg = SessionConfig {
-        collect_ticks: true,
-        // As `imu-cli replay` under its default (best) method.
-        lone_bias_from_filter: true,
-        ..SessionConfig::default()
-    };
-    cfg.tracker.fusion_mag_heading = req.mag_heading;
-    let user_chain = match &req.chain {
-        Some(path) => Some(load_chain(path).map_err(|e| fatal("Cannot load the chain file", e))?),
-        None => None,
-    };
-    if let Some(path) = &req.calibration {
-        let (cal, _) = CalibrationFile::load(path)
-            .map_err(|e| fatal("Cannot load the calibration file", e))?;
-        cfg.calibration = Some(cal);
-    }
-    if !live.sensor.is_empty() {
-        let mut cal = cfg.calibration.take().unwrap_or_default();
-        cal.sensor
-            .extend(live.sensor.iter().map(|(k, v)| (k.clone(), *v)));
-        cfg.calibration = Some(cal);
-    }
     let mut duration_s = None;
-    // A live source's magnetometers calibrate from the motion so far (as `imu-cli record`
-    // does); a recording's from the whole file, by the pass below.
-    if !matches!(req.source, SourceSpec::Replay { .. }) {
-        cfg.mag_online = Some(imu_io::session::MagOnline::default());
-    }
+    // The simulator's own hardware and chain (a recording's come from its metadata below).
+    let mut sim_setup = None;
     let (source, paced, seekable): (Box<dyn Source>, bool, bool) = match &req.source {
         SourceSpec::Sim { scenario, seed } => {
             let sim = SimSource::new(scenario, *seed, None, false)
                 .map_err(|e| fatal(&format!("Cannot start the simulator `{scenario}`"), e))?;
             duration_s = Some(sim.scenario().duration_s);
-            cfg.module_pipelines = sim.module_pipelines();
-            let chain = match user_chain.clone() {
-                Some(c) => c,
-                None => parse_chain(
-                    Path::new(&format!("<scenario {scenario}>")),
-                    &sim.chain_toml(),
-                )
-                .map_err(|e| fatal("The simulator's chain is invalid", e))?,
-            };
-            cfg.chain = Some(chain);
+            sim_setup = Some((scenario.clone(), sim.module_pipelines(), sim.chain_toml()));
             (Box::new(sim), true, true)
         }
         SourceSpec::Replay { path } => {
-            cfg.chain = user_chain.clone();
             let src = imu_io::sources::open_file(path)
                 .map_err(|e| fatal("Cannot open the recording", e))?;
-            if let Some(progress) = mag_pass {
-                let what = format!("calibrating the magnetometers of {label}");
-                let results = calibrate_magnetometers(path, &mut cfg, &mut |p| {
-                    let go_on = progress(Opening {
-                        what: what.clone(),
-                        fraction: p.fraction().map(|f| f as f32),
-                        stream_s: p.stream_s,
-                    });
-                    if go_on {
-                        ControlFlow::Continue(())
-                    } else {
-                        ControlFlow::Break(())
-                    }
-                })
-                .map_err(|e| fatal("Cannot read the recording", e))?
-                .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
-                for r in results.iter().filter(|r| r.fit.is_ok()) {
-                    if let Some(entry) = cfg
-                        .calibration
-                        .as_ref()
-                        .and_then(|c| c.sensor.get(&r.sensor))
-                    {
-                        mag_calibrated.push((r.sensor.clone(), *entry, r.describe()));
-                    }
-                }
-            }
             (src, true, true)
         }
         SourceSpec::Serial { path, baud } => {
-            cfg.chain = user_chain.clone();
             let src = imu_io::sources::SerialSource::open(imu_io::sources::SerialSettings {
                 path: path.clone(),
                 baud: *baud,
@@ -262,7 +203,6 @@ fn open_parts(
             (Box::new(src), false, false)
         }
         SourceSpec::Can { iface } => {
-            cfg.chain = user_chain.clone();
             #[cfg(target_os = "linux")]
             let src: Box<dyn Source> = Box::new(
                 imu_io::sources::CanSource::open(iface)
@@ -277,6 +217,70 @@ fn open_parts(
             (src, false, false)
         }
     };
+    // The set-up `imu-cli` uses too: the request's chain and calibration, else the ones a
+    // recording carries, and the module hardware of the simulator scenario it names.
+    let options = ProcessingOptions {
+        chain: req.chain.clone(),
+        calibration: req.calibration.clone(),
+        mag_heading: req.mag_heading,
+        // As `imu-cli replay` under its default (best) method.
+        ..ProcessingOptions::default()
+    };
+    let mut cfg = imu_io::setup::session_config(&options, source.metadata()).map_err(|e| {
+        fatal(
+            &format!("Cannot set up the processing of {label}"),
+            format!("{e:#}"),
+        )
+    })?;
+    cfg.collect_ticks = true;
+    cfg.tool = "imu-gui".to_string();
+    if let Some((scenario, pipelines, chain_toml)) = sim_setup {
+        cfg.module_pipelines = pipelines;
+        if cfg.chain.is_none() {
+            cfg.chain = Some(
+                parse_chain(Path::new(&format!("<scenario {scenario}>")), &chain_toml)
+                    .map_err(|e| fatal("The simulator's chain is invalid", e))?,
+            );
+        }
+    }
+    if !live.sensor.is_empty() {
+        let mut cal = cfg.calibration.take().unwrap_or_default();
+        cal.sensor
+            .extend(live.sensor.iter().map(|(k, v)| (k.clone(), *v)));
+        cfg.calibration = Some(cal);
+    }
+    // A live source's magnetometers calibrate from the motion so far (as `imu-cli record`
+    // does); a recording's from the whole file, by the pass below.
+    if let SourceSpec::Replay { path } = &req.source {
+        if let Some(progress) = mag_pass {
+            let what = format!("calibrating the magnetometers of {label}");
+            let results = calibrate_magnetometers(path, &mut cfg, &mut |p| {
+                let go_on = progress(Opening {
+                    what: what.clone(),
+                    fraction: p.fraction().map(|f| f as f32),
+                    stream_s: p.stream_s,
+                });
+                if go_on {
+                    ControlFlow::Continue(())
+                } else {
+                    ControlFlow::Break(())
+                }
+            })
+            .map_err(|e| fatal("Cannot read the recording", e))?
+            .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
+            for r in results.iter().filter(|r| r.fit.is_ok()) {
+                if let Some(entry) = cfg
+                    .calibration
+                    .as_ref()
+                    .and_then(|c| c.sensor.get(&r.sensor))
+                {
+                    mag_calibrated.push((r.sensor.clone(), *entry, r.describe()));
+                }
+            }
+        }
+    } else {
+        cfg.mag_online = Some(imu_io::session::MagOnline::default());
+    }
     let joints = cfg
         .chain
         .as_ref()
