@@ -7,6 +7,7 @@
 //! [`DISPLAY_RATE_HZ`]. Calibrations call H2's static calibrator (through the session's
 //! pipelines) and H3's single-axis correction, plus imu-io's principal-axis fit.
 
+use std::collections::VecDeque;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -317,6 +318,93 @@ fn open_parts(
     })
 }
 
+/// Events read from the source but not yet processed, each with its stream time, so that a
+/// paced playback processes no event before its time: the poll holds the next one until the
+/// wall clock reaches it (across a gap in a recording the stream time then waits too, instead of
+/// jumping to the far side of the gap at once).
+///
+/// The stream time of an event is its own timestamp — an imu-csv row's `t`, a sample's time, a
+/// CAN frame's or an MCAP message's receive time — less that of the first timed event. A raw
+/// serial capture (`.bin`) has no timestamps outside its frames: its byte chunks are cut at the
+/// frame ends by a decoder of their own and each piece is timed by the master clock of the
+/// frame it ends (unwrapped as the session does); bytes after the last complete frame of a
+/// chunk have no time and go at once (they complete no sample).
+#[derive(Default)]
+struct Pacer {
+    /// Read, not yet processed: stream time (s since the first timed event) and event.
+    pending: VecDeque<(Option<f64>, SourceEvent)>,
+    /// Timestamp of the first timed event, s on the event's own clock.
+    t0_s: Option<f64>,
+    /// Frames of a raw serial capture.
+    decoder: imu_proto::FrameDecoder,
+    /// The capture's master clock.
+    clock: TimeUnwrapper,
+}
+
+impl Pacer {
+    /// Queues `event` (a raw capture's chunk as one piece per frame) with its stream time.
+    fn push(&mut self, event: SourceEvent) {
+        let t_s = match &event {
+            SourceEvent::SerialBytes { t_ns: None, .. } => {
+                if let SourceEvent::SerialBytes { bytes, .. } = event {
+                    self.push_capture(&bytes);
+                }
+                return;
+            }
+            SourceEvent::SerialBytes { t_ns: Some(t), .. } => Some(*t as f64 * 1e-9),
+            SourceEvent::Can(f) => Some(f.t_us as f64 * 1e-6),
+            SourceEvent::CsvRow(row) => Some(row.t_s),
+            SourceEvent::Sample { sample, .. } => Some(sample.t_us as f64 * 1e-6),
+            SourceEvent::Idle => None,
+        };
+        let t = self.relative(t_s);
+        self.pending.push_back((t, event));
+    }
+
+    fn relative(&mut self, t_s: Option<f64>) -> Option<f64> {
+        let t_s = t_s.filter(|t| t.is_finite())?;
+        Some(t_s - *self.t0_s.get_or_insert(t_s))
+    }
+
+    fn push_capture(&mut self, bytes: &[u8]) {
+        let mut rest = bytes;
+        let mut start = 0;
+        loop {
+            let (end, t_us) = match self.decoder.feed(rest) {
+                imu_proto::serial::Feed::NeedMore => break,
+                imu_proto::serial::Feed::Error { rest: r, .. } => {
+                    rest = r;
+                    continue;
+                }
+                imu_proto::serial::Feed::Frame { frame, rest: r, .. } => {
+                    rest = r;
+                    let clock = &mut self.clock;
+                    let t_us = frame.records.iter().map(|rec| clock.unwrap(rec.t_us)).max();
+                    (bytes.len() - r.len(), t_us)
+                }
+            };
+            let t = self.relative(t_us.map(|t| t as f64 * 1e-6));
+            self.pending.push_back((
+                t,
+                SourceEvent::SerialBytes {
+                    t_ns: None,
+                    bytes: bytes[start..end].to_vec(),
+                },
+            ));
+            start = end;
+        }
+        if start < bytes.len() {
+            self.pending.push_back((
+                None,
+                SourceEvent::SerialBytes {
+                    t_ns: None,
+                    bytes: bytes[start..].to_vec(),
+                },
+            ));
+        }
+    }
+}
+
 /// Calibration in progress.
 enum CalibRun {
     Bias {
@@ -350,6 +438,8 @@ pub struct ImuIoFeed {
     last_display_s: f64,
     /// Seek in progress: process without display until this time.
     skip_until_s: Option<f64>,
+    /// Events read and waiting for their time.
+    pacer: Pacer,
     /// Stream ended; the MCAP sink the session handed back, if it was recording.
     ended: bool,
     ended_sink: Option<McapSink>,
@@ -410,6 +500,7 @@ impl ImuIoFeed {
             now_s: 0.0,
             last_display_s: f64::NEG_INFINITY,
             skip_until_s: None,
+            pacer: Pacer::default(),
             ended: false,
             ended_sink: None,
             recording: None,
@@ -735,17 +826,27 @@ impl Feed for ImuIoFeed {
             if n >= max_records || elapsed >= timeout {
                 break;
             }
+            if let Some((t, _)) = self.pacer.pending.front() {
+                // Paced playback: the next event waits for its time (not while seeking).
+                if !skipping && self.info.paced && t.is_some_and(|t| t > until_t_s) {
+                    status = PollStatus::Waiting;
+                    break;
+                }
+                let Some((_, event)) = self.pacer.pending.pop_front() else {
+                    break;
+                };
+                n += 1;
+                self.session
+                    .feed(event)
+                    .map_err(|e| fatal(&format!("Processing {} failed", self.info.label), e))?;
+                self.apply_corrections()?;
+                self.take_online_mag_fits();
+                self.take_ticks(out);
+                continue;
+            }
             match self.source.next_event(timeout - elapsed) {
                 Ok(Some(SourceEvent::Idle)) => break,
-                Ok(Some(event)) => {
-                    n += 1;
-                    self.session
-                        .feed(event)
-                        .map_err(|e| fatal(&format!("Processing {} failed", self.info.label), e))?;
-                    self.apply_corrections()?;
-                    self.take_online_mag_fits();
-                    self.take_ticks(out);
-                }
+                Ok(Some(event)) => self.pacer.push(event),
                 Ok(None) => {
                     self.end_stream()?;
                     self.take_ticks(out);
@@ -878,6 +979,7 @@ impl Feed for ImuIoFeed {
             self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
+            self.pacer = Pacer::default();
             self.online_fits_seen = 0;
             self.t0_s = None;
             self.now_s = 0.0;
@@ -1169,6 +1271,54 @@ impl Feed for ImuIoFeed {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A raw capture's chunk is cut at its frame ends, each piece timed by its frame's master
+    /// clock from the first frame on, and no byte is lost.
+    #[test]
+    fn a_raw_capture_is_paced_frame_by_frame() {
+        use imu_proto::{GyroRaw, ModuleId, ModuleRecord};
+        let mut bytes = Vec::new();
+        let mut buf = [0u8; imu_proto::serial::MAX_WIRE_LEN];
+        let times: Vec<u32> = (0..3).chain(3000..3002).map(|k| 10_000 * k + 500).collect();
+        for (k, &t_us) in times.iter().enumerate() {
+            let mut rec = ModuleRecord::empty(ModuleId::new(1).unwrap(), t_us);
+            rec.sample_seq = k as u8;
+            rec.acc = Some([0, 0, 16_000]);
+            rec.gyro = Some(GyroRaw::Digital3([3, -2, 1]));
+            let n = imu_proto::serial::encode_frame(k as u16, t_us, &[rec], &mut buf).unwrap();
+            bytes.extend_from_slice(&buf[..n]);
+        }
+        // Half a frame more: it has no time yet.
+        bytes.extend_from_slice(&buf[..3]);
+        let mut pacer = Pacer::default();
+        pacer.push(SourceEvent::SerialBytes {
+            t_ns: None,
+            bytes: bytes.clone(),
+        });
+        let got: Vec<Option<f64>> = pacer.pending.iter().map(|(t, _)| *t).collect();
+        let want: Vec<Option<f64>> = times
+            .iter()
+            .map(|t| Some(f64::from(t - times[0]) * 1e-6))
+            .chain([None])
+            .collect();
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            match (g, w) {
+                (Some(g), Some(w)) => assert!((g - w).abs() < 1e-9, "{got:?}"),
+                (None, None) => {}
+                _ => panic!("{got:?} against {want:?}"),
+            }
+        }
+        let joined: Vec<u8> = pacer
+            .pending
+            .iter()
+            .flat_map(|(_, e)| match e {
+                SourceEvent::SerialBytes { bytes, .. } => bytes.clone(),
+                _ => Vec::new(),
+            })
+            .collect();
+        assert_eq!(joined, bytes);
+    }
 
     /// The form's "mag heading" box reaches the tracker's configuration, and is off unless set.
     #[test]
