@@ -84,7 +84,10 @@ impl eframe::App for Window {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         eframe::App::ui(&mut self.app, ui, frame);
         let ctx = ui.ctx().clone();
-        let due = self.started.elapsed() >= Duration::from_secs_f64(self.args.after_s.max(0.0));
+        // The parser bounds `--after-s`; a value set otherwise never panics here: NaN and
+        // negative values wait for nothing, one too long for a `Duration` for ever.
+        let wait = Duration::try_from_secs_f64(self.args.after_s.max(0.0)).unwrap_or(Duration::MAX);
+        let due = self.started.elapsed() >= wait;
         if let Some(path) = self.args.screenshot.clone() {
             match &mut self.shot {
                 None if due => {
