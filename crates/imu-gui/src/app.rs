@@ -978,11 +978,15 @@ impl GuiApp {
                 Level::Warning => (Color32::from_rgb(230, 170, 60), "warning"),
                 Level::Error => (Color32::from_rgb(235, 80, 80), "error"),
             };
-            ui.horizontal(|ui| {
+            // Wrapped within the panel: a long message is read whole and never widens it.
+            ui.horizontal_top(|ui| {
                 if ui.small_button("x").on_hover_text("dismiss").clicked() {
                     dismiss = Some(i);
                 }
-                ui.colored_label(color, format!("{tag}: {}", n.text));
+                ui.add(
+                    egui::Label::new(RichText::new(format!("{tag}: {}", n.text)).color(color))
+                        .wrap(),
+                );
             });
         }
         if let Some(i) = dismiss {
