@@ -529,7 +529,8 @@ impl GuiApp {
     fn connect_ui(&mut self, ui: &mut Ui) {
         ui.horizontal_wrapped(|ui| {
             ui.strong("Source");
-            egui::ComboBox::from_label("kind")
+            let label = ui.label("kind");
+            egui::ComboBox::from_id_salt("source kind")
                 .selected_text(self.form.kind.label())
                 .show_ui(ui, |ui| {
                     for k in [
@@ -540,10 +541,13 @@ impl GuiApp {
                     ] {
                         ui.selectable_value(&mut self.form.kind, k, k.label());
                     }
-                });
+                })
+                .response
+                .labelled_by(label.id);
             match self.form.kind {
                 SourceKind::Serial => {
-                    egui::ComboBox::from_label("port")
+                    let label = ui.label("port");
+                    egui::ComboBox::from_id_salt("serial port")
                         .selected_text(if self.form.serial_path.is_empty() {
                             "choose…".to_string()
                         } else {
@@ -556,7 +560,9 @@ impl GuiApp {
                             for p in self.form.ports.clone() {
                                 ui.selectable_value(&mut self.form.serial_path, p.clone(), p);
                             }
-                        });
+                        })
+                        .response
+                        .labelled_by(label.id);
                     if ui.button("Refresh ports").clicked() {
                         match crate::sources::serial_ports() {
                             Ok(ports) => self.form.ports = ports,
@@ -580,13 +586,16 @@ impl GuiApp {
                     .labelled_by(label.id);
                 }
                 SourceKind::Sim => {
-                    egui::ComboBox::from_label("scenario")
+                    let label = ui.label("scenario");
+                    egui::ComboBox::from_id_salt("sim scenario")
                         .selected_text(self.form.scenario.clone())
                         .show_ui(ui, |ui| {
                             for s in self.form.scenarios.clone() {
                                 ui.selectable_value(&mut self.form.scenario, s.clone(), s);
                             }
-                        });
+                        })
+                        .response
+                        .labelled_by(label.id);
                     let label = ui.label("seed");
                     ui.add(egui::DragValue::new(&mut self.form.seed))
                         .labelled_by(label.id);
@@ -898,13 +907,18 @@ impl GuiApp {
                 .as_ref()
                 .map(|i| i.modules.clone())
                 .unwrap_or_default();
-            egui::ComboBox::from_label("module")
-                .selected_text(format!("{}", self.calibration.module))
-                .show_ui(ui, |ui| {
-                    for m in modules {
-                        ui.selectable_value(&mut self.calibration.module, m, format!("{m}"));
-                    }
-                });
+            ui.horizontal(|ui| {
+                let label = ui.label("module");
+                egui::ComboBox::from_id_salt("axis calibration module")
+                    .selected_text(format!("{}", self.calibration.module))
+                    .show_ui(ui, |ui| {
+                        for m in modules {
+                            ui.selectable_value(&mut self.calibration.module, m, format!("{m}"));
+                        }
+                    })
+                    .response
+                    .labelled_by(label.id);
+            });
             ui.add(
                 egui::Slider::new(&mut self.calibration.angle_deg, 10.0..=180.0)
                     .text("true angle °"),
