@@ -302,6 +302,10 @@ pub struct GuiApp {
     pub calibration: CalibrationForm,
     /// Messages for the user (newest last, at most [`MAX_NOTICES`]).
     pub notices: Vec<Notice>,
+    /// Why the source last asked for could not be opened, or closed by itself (an error);
+    /// `None` once a source is connected. A `--quit` / `--screenshot` run exits non-zero
+    /// with it.
+    pub source_error: Option<String>,
     /// 3-D view camera.
     pub camera: Camera,
     /// Whether the camera follows the chain's size automatically.
@@ -364,6 +368,7 @@ impl GuiApp {
             recording: RecordingState::Idle,
             calibration: CalibrationForm::default(),
             notices: Vec::new(),
+            source_error: None,
             opening: None,
             camera: Camera::default(),
             auto_fit: true,
@@ -434,6 +439,7 @@ impl GuiApp {
                     self.store.reset(info.clone());
                     self.calibration.module = info.modules.first().copied().unwrap_or(0);
                     self.connected = Some(info);
+                    self.source_error = None;
                     // The worker keeps the speed across sources; a new source is not paused.
                     self.playback.paused = false;
                     self.playback.seek_s = 0.0;
@@ -442,6 +448,7 @@ impl GuiApp {
                 Event::Disconnected { reason } => {
                     if let Some(reason) = reason {
                         self.push_notice(Level::Error, format!("Source closed: {reason}"));
+                        self.source_error = Some(format!("Source closed: {reason}"));
                     } else if let Some(info) = &self.connected {
                         let label = info.label.clone();
                         self.push_notice(Level::Info, format!("Disconnected from {label}."));
@@ -478,6 +485,10 @@ impl GuiApp {
                 Event::Calibration(state) => self.calibration.state = state,
                 Event::ActiveCalibration(lines) => self.calibration.active = lines,
                 Event::Notice(n) => self.push_notice(n.level, n.text),
+                Event::OpenFailed(text) => {
+                    self.source_error = Some(text.clone());
+                    self.push_notice(Level::Error, text);
+                }
                 Event::Opening(o) => self.opening = o,
             }
         }

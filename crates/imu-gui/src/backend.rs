@@ -401,6 +401,9 @@ pub enum Event {
     ActiveCalibration(Vec<String>),
     /// A message for the user.
     Notice(Notice),
+    /// The source asked for could not be opened: why, as a sentence naming it (an error for
+    /// the user, and the reason a `--quit` / `--screenshot` run fails).
+    OpenFailed(String),
     /// Opening a source takes a pass over the recording first (its magnetometers' calibration
     /// from its own motion): how far it has got, about ten times a second; `None` once the
     /// opening is over, whether it connected, failed or was stopped.
@@ -839,7 +842,7 @@ impl Worker {
                         self.emit(Event::Connected(info));
                         self.emit_active_calibration();
                     }
-                    Err(e) => self.notice(Level::Error, e.message),
+                    Err(e) => self.emit(Event::OpenFailed(e.message)),
                 }
             }
             Command::Disconnect => self.close(None),

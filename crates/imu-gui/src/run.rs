@@ -127,6 +127,18 @@ impl eframe::App for Window {
         // Finish a running recording so the file is complete.
         self.app.shutdown();
         if self.args.screenshot.is_some() || self.args.quit {
+            // Events the worker sent since the last frame (an opening that failed just now).
+            self.app.drain();
+            if let Some(why) = smoke_failure(&self.args, &self.app) {
+                if let Ok(mut slot) = self.error.lock() {
+                    // A failed screenshot is reported too, after the source's error.
+                    let e = match slot.take() {
+                        Some(shot) => anyhow!("{why:#}; and {shot:#}"),
+                        None => why,
+                    };
+                    *slot = Some(e);
+                }
+            }
             // Smoke runs report what the window achieved.
             let s = &self.app.frame_stats;
             let fps = if s.interval_ms > 0.0 {
@@ -144,6 +156,13 @@ impl eframe::App for Window {
             );
         }
     }
+}
+
+/// Why a `--quit` / `--screenshot` run failed although the window worked: the source the
+/// options named could not be opened, or closed with an error.
+fn smoke_failure(args: &Args, app: &GuiApp) -> Option<anyhow::Error> {
+    args.request()?;
+    app.source_error.as_ref().map(|why| anyhow!("{why}"))
 }
 
 /// Writes an RGBA image as PNG.

@@ -26,8 +26,8 @@ impl Drop for Xvfb {
     }
 }
 
-#[test]
-fn real_window_under_xvfb_draws_plots_and_takes_a_screenshot() {
+/// A fresh Xvfb and its display name; `None` (after saying so) when Xvfb is missing.
+fn start_xvfb() -> Option<(Xvfb, String)> {
     if Command::new("Xvfb")
         .arg("-help")
         .stdout(Stdio::null())
@@ -40,7 +40,7 @@ fn real_window_under_xvfb_draws_plots_and_takes_a_screenshot() {
             "Xvfb is required (IMU_REQUIRE_EXTERNAL=1) but missing"
         );
         println!("skipping: Xvfb not found (Debian: apt-get install xvfb libgl1-mesa-dri)");
-        return;
+        return None;
     }
     // Xvfb picks a free display itself and writes its number to stdout once it is ready.
     let mut child = Command::new("Xvfb")
@@ -72,12 +72,54 @@ fn real_window_under_xvfb_draws_plots_and_takes_a_screenshot() {
         .trim()
         .parse()
         .unwrap_or_else(|_| panic!("Xvfb wrote `{line}` instead of a display number"));
-    let display = format!(":{number}");
+    Some((xvfb, format!(":{number}")))
+}
+
+/// `imu-gui ARGS` on `display`, with software GL.
+fn imu_gui(display: &str) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_imu-gui"));
+    c.env("DISPLAY", display)
+        .env("LIBGL_ALWAYS_SOFTWARE", "1")
+        .env_remove("WAYLAND_DISPLAY");
+    c
+}
+
+#[test]
+fn a_smoke_run_whose_source_does_not_open_fails() {
+    let Some((xvfb, display)) = start_xvfb() else {
+        return;
+    };
+    let missing = std::env::temp_dir().join(format!("imu-gui-missing-{}.mcap", std::process::id()));
+    let out = imu_gui(&display)
+        .arg("--replay")
+        .arg(&missing)
+        .args(["--quit", "--after-s", "1"])
+        .output()
+        .expect("run imu-gui");
+    drop(xvfb);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "exit status {:?}: {stderr}",
+        out.status
+    );
+    assert!(
+        stderr.contains("Cannot open the recording")
+            && stderr.contains(&*missing.to_string_lossy()),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn real_window_under_xvfb_draws_plots_and_takes_a_screenshot() {
+    let Some((xvfb, display)) = start_xvfb() else {
+        return;
+    };
     let dir = std::env::temp_dir().join(format!("imu-gui-xvfb-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let shot = dir.join("shot.png");
     let rec = dir.join("smoke.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_imu-gui"))
+    let out = imu_gui(&display)
         .args([
             "--sim",
             "fanuc-exp2",
@@ -93,9 +135,6 @@ fn real_window_under_xvfb_draws_plots_and_takes_a_screenshot() {
         .arg(&shot)
         .arg("--record")
         .arg(&rec)
-        .env("DISPLAY", &display)
-        .env("LIBGL_ALWAYS_SOFTWARE", "1")
-        .env_remove("WAYLAND_DISPLAY")
         .output()
         .expect("run imu-gui");
     drop(xvfb);
