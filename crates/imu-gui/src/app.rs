@@ -302,6 +302,10 @@ pub struct GuiApp {
     pub calibration: CalibrationForm,
     /// Messages for the user (newest last, at most [`MAX_NOTICES`]).
     pub notices: Vec<Notice>,
+    /// Why the source last asked for could not be opened, or closed by itself (an error);
+    /// `None` once a source is connected. A `--quit` / `--screenshot` run exits non-zero
+    /// with it.
+    pub source_error: Option<String>,
     /// 3-D view camera.
     pub camera: Camera,
     /// Whether the camera follows the chain's size automatically.
@@ -364,6 +368,7 @@ impl GuiApp {
             recording: RecordingState::Idle,
             calibration: CalibrationForm::default(),
             notices: Vec::new(),
+            source_error: None,
             opening: None,
             camera: Camera::default(),
             auto_fit: true,
@@ -434,6 +439,7 @@ impl GuiApp {
                     self.store.reset(info.clone());
                     self.calibration.module = info.modules.first().copied().unwrap_or(0);
                     self.connected = Some(info);
+                    self.source_error = None;
                     // The worker keeps the speed across sources; a new source is not paused.
                     self.playback.paused = false;
                     self.playback.seek_s = 0.0;
@@ -442,6 +448,7 @@ impl GuiApp {
                 Event::Disconnected { reason } => {
                     if let Some(reason) = reason {
                         self.push_notice(Level::Error, format!("Source closed: {reason}"));
+                        self.source_error = Some(format!("Source closed: {reason}"));
                     } else if let Some(info) = &self.connected {
                         let label = info.label.clone();
                         self.push_notice(Level::Info, format!("Disconnected from {label}."));
@@ -478,6 +485,10 @@ impl GuiApp {
                 Event::Calibration(state) => self.calibration.state = state,
                 Event::ActiveCalibration(lines) => self.calibration.active = lines,
                 Event::Notice(n) => self.push_notice(n.level, n.text),
+                Event::OpenFailed(text) => {
+                    self.source_error = Some(text.clone());
+                    self.push_notice(Level::Error, text);
+                }
                 Event::Opening(o) => self.opening = o,
             }
         }
@@ -529,7 +540,8 @@ impl GuiApp {
     fn connect_ui(&mut self, ui: &mut Ui) {
         ui.horizontal_wrapped(|ui| {
             ui.strong("Source");
-            egui::ComboBox::from_label("kind")
+            let label = ui.label("kind");
+            egui::ComboBox::from_id_salt("source kind")
                 .selected_text(self.form.kind.label())
                 .show_ui(ui, |ui| {
                     for k in [
@@ -540,10 +552,13 @@ impl GuiApp {
                     ] {
                         ui.selectable_value(&mut self.form.kind, k, k.label());
                     }
-                });
+                })
+                .response
+                .labelled_by(label.id);
             match self.form.kind {
                 SourceKind::Serial => {
-                    egui::ComboBox::from_label("port")
+                    let label = ui.label("port");
+                    egui::ComboBox::from_id_salt("serial port")
                         .selected_text(if self.form.serial_path.is_empty() {
                             "choose…".to_string()
                         } else {
@@ -556,7 +571,9 @@ impl GuiApp {
                             for p in self.form.ports.clone() {
                                 ui.selectable_value(&mut self.form.serial_path, p.clone(), p);
                             }
-                        });
+                        })
+                        .response
+                        .labelled_by(label.id);
                     if ui.button("Refresh ports").clicked() {
                         match crate::sources::serial_ports() {
                             Ok(ports) => self.form.ports = ports,
@@ -580,13 +597,16 @@ impl GuiApp {
                     .labelled_by(label.id);
                 }
                 SourceKind::Sim => {
-                    egui::ComboBox::from_label("scenario")
+                    let label = ui.label("scenario");
+                    egui::ComboBox::from_id_salt("sim scenario")
                         .selected_text(self.form.scenario.clone())
                         .show_ui(ui, |ui| {
                             for s in self.form.scenarios.clone() {
                                 ui.selectable_value(&mut self.form.scenario, s.clone(), s);
                             }
-                        });
+                        })
+                        .response
+                        .labelled_by(label.id);
                     let label = ui.label("seed");
                     ui.add(egui::DragValue::new(&mut self.form.seed))
                         .labelled_by(label.id);
@@ -898,13 +918,18 @@ impl GuiApp {
                 .as_ref()
                 .map(|i| i.modules.clone())
                 .unwrap_or_default();
-            egui::ComboBox::from_label("module")
-                .selected_text(format!("{}", self.calibration.module))
-                .show_ui(ui, |ui| {
-                    for m in modules {
-                        ui.selectable_value(&mut self.calibration.module, m, format!("{m}"));
-                    }
-                });
+            ui.horizontal(|ui| {
+                let label = ui.label("module");
+                egui::ComboBox::from_id_salt("axis calibration module")
+                    .selected_text(format!("{}", self.calibration.module))
+                    .show_ui(ui, |ui| {
+                        for m in modules {
+                            ui.selectable_value(&mut self.calibration.module, m, format!("{m}"));
+                        }
+                    })
+                    .response
+                    .labelled_by(label.id);
+            });
             ui.add(
                 egui::Slider::new(&mut self.calibration.angle_deg, 10.0..=180.0)
                     .text("true angle °"),
@@ -978,11 +1003,15 @@ impl GuiApp {
                 Level::Warning => (Color32::from_rgb(230, 170, 60), "warning"),
                 Level::Error => (Color32::from_rgb(235, 80, 80), "error"),
             };
-            ui.horizontal(|ui| {
+            // Wrapped within the panel: a long message is read whole and never widens it.
+            ui.horizontal_top(|ui| {
                 if ui.small_button("x").on_hover_text("dismiss").clicked() {
                     dismiss = Some(i);
                 }
-                ui.colored_label(color, format!("{tag}: {}", n.text));
+                ui.add(
+                    egui::Label::new(RichText::new(format!("{tag}: {}", n.text)).color(color))
+                        .wrap(),
+                );
             });
         }
         if let Some(i) = dismiss {
