@@ -12,7 +12,8 @@
 //! acc_var_m2_s4 = [1e-4, 1e-4, 1e-4]      # accelerometer noise variance, (m/s^2)^2
 //! rest_samples = 500                      # optional: how many samples the rest segment had
 //! move_axis = [1.0, 0.0, 0.0]             # optional: principal rotation axis of the single-axis
-//!                                         # move, unit, sensor frame
+//!                                         # move, unit, sensor frame; its sign is a convention
+//!                                         # (the hinge's, see `principal_axis`), not the move's
 //! mount = [1.0, 0.0, 0.0, 0.0]            # optional: sensor -> segment rotation [w,x,y,z],
 //!                                         # overrides the chain's `mount`
 //! mag_hard_iron = [12.1, -3.4, 30.2]      # optional: magnetometer offset b (its own unit)
@@ -56,7 +57,9 @@ pub struct SensorCalibration {
     /// Samples in the rest segment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rest_samples: Option<u32>,
-    /// Principal rotation axis of the single-axis move (unit, sensor frame).
+    /// Principal rotation axis of the single-axis move (unit, sensor frame). Its sign is a
+    /// convention, not the move's direction: [`principal_axis`]'s, or for the child sensor of a
+    /// hinge the one `imu-cli calibrate` chose for the hinge axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub move_axis: Option<[f32; 3]>,
     /// Sensor → segment rotation `[w, x, y, z]`.
@@ -231,20 +234,20 @@ impl CalibrationFile {
 }
 
 /// Principal rotation axis of a set of angular-rate vectors (the eigenvector of `Σ ω ωᵀ` with
-/// the largest eigenvalue), unit, in the frame of the rates. The sign makes the mean rate's
-/// projection positive (the move's first direction counts), falling back to a positive largest
-/// component. NaN components count as 0 (a 2-axis gyro gives an axis in its x-y plane).
-/// `None` with fewer than 10 rates or no rotation.
+/// the largest eigenvalue), unit, in the frame of the rates. A hinge axis has no sign of its own
+/// and the move's direction must not give it one (a move that turns the joint negative would
+/// flip the axis): the sign is a convention, the largest-magnitude component positive. A caller
+/// that knows the axis in another frame (a chain's declared `axis`) chooses the sign there.
+/// NaN components count as 0 (a 2-axis gyro gives an axis in its x-y plane). `None` with fewer
+/// than 10 rates or no rotation.
 pub fn principal_axis(rates: &[[f32; 3]]) -> Option<[f32; 3]> {
     if rates.len() < 10 {
         return None;
     }
     let mut m = nalgebra::Matrix3::<f64>::zeros();
-    let mut mean = nalgebra::Vector3::<f64>::zeros();
     for r in rates {
         let v = nalgebra::Vector3::from(r.map(|x| if x.is_finite() { f64::from(x) } else { 0.0 }));
         m += v * v.transpose();
-        mean += v;
     }
     let eig = nalgebra::SymmetricEigen::new(m);
     let (k, lmax) = eig
@@ -256,19 +259,11 @@ pub fn principal_axis(rates: &[[f32; 3]]) -> Option<[f32; 3]> {
         return None;
     }
     let mut axis = eig.eigenvectors.column(k).into_owned();
-    let proj = axis.dot(&mean);
-    let flip = if proj.abs() > 1e-9 * rates.len() as f64 {
-        proj < 0.0
-    } else {
-        let big = axis
-            .iter()
-            .fold(0.0f64, |a, &x| if x.abs() > a.abs() { x } else { a });
-        big < 0.0
-    };
-    if flip {
+    if axis[axis.iamax()] < 0.0 {
         axis = -axis;
     }
-    Some([axis.x as f32, axis.y as f32, axis.z as f32])
+    // (+0.0 rather than −0.0 in a written file.)
+    Some([axis.x, axis.y, axis.z].map(|v| v as f32 + 0.0))
 }
 
 #[cfg(test)]
@@ -357,6 +352,14 @@ mod tests {
         let a = principal_axis(&rates).unwrap();
         let dot = a[0] * 0.6 + a[2] * 0.8;
         assert!(dot > 0.999, "{a:?}");
+        // The sign is the convention's, not the move's: the same move backwards (J5 of the
+        // thesis's experiment 1 turns 0 → −90°) gives the same axis.
+        let backwards: Vec<[f32; 3]> = rates.iter().map(|w| w.map(|v| -v)).collect();
+        assert_eq!(principal_axis(&backwards), Some(a));
+        let neg: Vec<[f32; 3]> = (0..50)
+            .map(|k| [-0.1 * (k as f32 + 1.0), 0.0, 0.0])
+            .collect();
+        assert_eq!(principal_axis(&neg), Some([1.0, 0.0, 0.0]));
         assert_eq!(principal_axis(&[[0.0; 3]; 20]), None);
     }
 }

@@ -214,6 +214,24 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                 Kind::Hinge { axis } => axis,
                 Kind::Spherical => None,
             };
+            // The move measures the axis up to its sign (`principal_axis` applies a convention
+            // in the sensor frame); the sign that counts is the segment frame's. With a
+            // declared axis: the one `child.mount · axis` shares with it (the smaller rotation
+            // for the mount fit; the move's direction must not decide, or a joint turned
+            // negative gets a mount turned 180°). Without: the replay's own estimate's
+            // convention (`AxisEstimation`: largest component positive in the child segment
+            // frame), so that `calibrate` and a plain `replay` agree.
+            let axis = axis.map(|ax| {
+                let a_seg = child.mount * Vector3::from(ax);
+                let flip = match declared {
+                    Some(decl) => a_seg.dot(&decl) < 0.0,
+                    None => a_seg[a_seg.iamax()] < 0.0,
+                };
+                if flip { ax.map(|v| -v + 0.0) } else { ax }
+            });
+            if let (Some(ax), Some(entry)) = (axis, file.sensor.get_mut(child.sensor.as_str())) {
+                entry.move_axis = Some(ax);
+            }
             match (axis, declared) {
                 (Some(ax), Some(decl)) if rc > 2.0 * rp => {
                     // The chain knows the hinge axis in the segment frame: the move measures it

@@ -1,0 +1,109 @@
+//! Hinge axes from `imu-cli calibrate`, end to end with the real binary: their sign (a move
+//! that turns the joint negative must not flip the axis or turn the mount by 180°) and their
+//! parent side (an axis known on the child side only must not leave the knee angle to the start
+//! relation's assumed relative heading).
+
+mod real_common;
+
+use std::path::Path;
+
+use real_common::{ok_output, tmp};
+
+/// The RMSE (degrees) of `quantity` in the error table `replay -q` printed to `stdout`.
+fn table_rmse(stdout: &str, quantity: &str) -> f64 {
+    stdout
+        .lines()
+        .find_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f.len() == 4 && f[0] == quantity && f[1] == "angle")
+                .then(|| f[3].parse().ok())
+                .flatten()
+        })
+        .unwrap_or_else(|| panic!("no '{quantity}' row in the error table:\n{stdout}"))
+}
+
+/// `imu-cli replay INPUT --chain CHAIN -q [--calibration CAL]`: the error table (stdout).
+fn replay_table(input: &Path, chain: &Path, cal: Option<&Path>) -> String {
+    let mut args = vec![
+        "replay".as_ref(),
+        input.as_os_str(),
+        "--chain".as_ref(),
+        chain.as_os_str(),
+        "-q".as_ref(),
+    ];
+    if let Some(c) = cal {
+        args.extend(["--calibration".as_ref(), c.as_os_str()]);
+    }
+    ok_output(&args).0
+}
+
+/// Thesis experiment 1 (seed 1): J5 turns 0 → −90 → 0°, the wrist module beyond it. The move
+/// segment 4–12 s turns J5 alone, negative. Before the sign came from a convention,
+/// `principal_axis` signed the measured axis by the move's direction: with the chain's axis
+/// [1, 0, 0] the mount fit turned the wrist sensor 180° about z (J5 RMSE 110.5° with the
+/// calibration, 0.073° without); with no axis in the chain, the written axis [−1, 0.006, 0]
+/// gave the same 110.5°. Measured after: 0.070° both ways.
+#[test]
+fn a_negative_move_keeps_the_hinge_axis_sign() {
+    let dir = tmp("axis-sign");
+    let csv = dir.join("e1.csv");
+    let chain = dir.join("e1.toml");
+    ok_output(&[
+        "simulate".as_ref(),
+        "--scenario".as_ref(),
+        "fanuc-exp1".as_ref(),
+        "--seed".as_ref(),
+        "1".as_ref(),
+        "--out".as_ref(),
+        csv.as_os_str(),
+        "--chain-out".as_ref(),
+        chain.as_os_str(),
+    ]);
+    let text = std::fs::read_to_string(&chain).unwrap();
+    assert!(text.contains("axis = [1.0"), "{text}");
+    let no_axis = dir.join("e1.noaxis.toml");
+    let stripped: String = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("axis"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&no_axis, stripped).unwrap();
+    let plain = table_rmse(&replay_table(&csv, &chain, None), "j5");
+    for (what, c) in [("declared axis", &chain), ("no axis", &no_axis)] {
+        let cal = dir.join(format!("{}.cal.toml", what.replace(' ', "_")));
+        ok_output(&[
+            "calibrate".as_ref(),
+            csv.as_os_str(),
+            "--chain".as_ref(),
+            c.as_os_str(),
+            "--rest".as_ref(),
+            "0:3".as_ref(),
+            "--move".as_ref(),
+            "4:12".as_ref(),
+            "--out".as_ref(),
+            cal.as_os_str(),
+        ]);
+        let (file, written) = imu_io::calibration::CalibrationFile::load(&cal).unwrap();
+        let s2 = &file.sensor["s2"];
+        let m = s2.move_axis.expect("move_axis of the wrist sensor");
+        assert!(
+            m[0] > 0.99,
+            "{what}: move_axis {m:?} points against +x:\n{written}"
+        );
+        if c == &chain {
+            let q = s2.mount.expect("mount from the move");
+            let turn = 2.0 * f64::from(q[0].abs().min(1.0)).acos().to_degrees();
+            assert!(turn < 5.0, "{what}: mount turns {turn:.1}°:\n{written}");
+        } else {
+            let axis = file.joint["j5"].axis;
+            assert!(axis[0] > 0.99, "{what}: axis {axis:?}:\n{written}");
+        }
+        let rmse = table_rmse(&replay_table(&csv, c, Some(&cal)), "j5");
+        eprintln!("{what}: J5 RMSE {rmse:.3}° with the calibration, {plain:.3}° without");
+        assert!(
+            rmse < 0.3,
+            "{what}: J5 RMSE {rmse:.3}° with the calibration:\n{written}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
