@@ -3,11 +3,12 @@
 //! parent side (an axis known on the child side only must not leave the knee angle to the start
 //! relation's assumed relative heading).
 
+mod common;
 mod real_common;
 
 use std::path::Path;
 
-use real_common::{ok_output, tmp};
+use real_common::{Table, ok_output, tmp};
 
 /// The RMSE (degrees) of `quantity` in the error table `replay -q` printed to `stdout`.
 fn table_rmse(stdout: &str, quantity: &str) -> f64 {
@@ -105,5 +106,106 @@ fn a_negative_move_keeps_the_hinge_axis_sign() {
             "{what}: J5 RMSE {rmse:.3}° with the calibration:\n{written}"
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The knee angles (degrees) of `imu-cli replay INPUT --chain CHAIN EXTRA… --out DIR/NAME.csv`,
+/// and stderr.
+fn knee(dir: &Path, name: &str, input: &Path, chain: &Path, extra: &[&str]) -> (Vec<f64>, String) {
+    let out = dir.join(format!("{name}.csv"));
+    let mut args = vec![
+        "replay".as_ref(),
+        input.as_os_str(),
+        "--chain".as_ref(),
+        chain.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    let (_, err) = ok_output(&args);
+    let t = Table::read(&out);
+    let deg = t
+        .column("knee.angle")
+        .iter()
+        .map(|a| a.to_degrees())
+        .collect();
+    (deg, err)
+}
+
+/// Largest |a − b| (degrees) over the rows; a row with NaN on either side counts as infinite.
+fn largest_difference(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            if x.is_finite() && y.is_finite() {
+                (x - y).abs()
+            } else {
+                f64::INFINITY
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Smallest and largest value.
+fn range(a: &[f64]) -> (f64, f64) {
+    a.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(*v), hi.max(*v))
+        })
+}
+
+/// The brief's repro on the whole knee1 log (`/work/shared/data`; skipped without it):
+/// `calibrate --rest none --mag 0:50` writes the knee axis it fits from the motion on both
+/// sides, and replaying with that file gives the plain replay's knee angle (before: the file
+/// had the child side only, −297…13.6° against −22…103°).
+#[test]
+fn calibrated_knee_axis_replays_as_the_plain_replay() {
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let input = data.join("movella_dot_knee1.csv.gz");
+    let chain = data.join("movella_knee.toml");
+    if !input.exists() || !chain.exists() {
+        eprintln!(
+            "skipping: {} or {} not found",
+            input.display(),
+            chain.display()
+        );
+        return;
+    }
+    let dir = tmp("axis-parent-shared");
+    let cal = dir.join("kc.toml");
+    ok_output(&[
+        "calibrate".as_ref(),
+        input.as_os_str(),
+        "--chain".as_ref(),
+        chain.as_os_str(),
+        "--rest".as_ref(),
+        "none".as_ref(),
+        "--mag".as_ref(),
+        "0:50".as_ref(),
+        "--out".as_ref(),
+        cal.as_os_str(),
+    ]);
+    let (file, text) = imu_io::calibration::CalibrationFile::load(&cal).unwrap();
+    assert!(file.joint["knee"].axis_parent.is_some(), "{text}");
+    let (plain, _) = knee(&dir, "plain", &input, &chain, &[]);
+    let (calibrated, err) = knee(
+        &dir,
+        "cal",
+        &input,
+        &chain,
+        &["--calibration", cal.to_str().unwrap()],
+    );
+    let d = largest_difference(&calibrated, &plain);
+    let ((lo, hi), (plo, phi)) = (range(&calibrated), range(&plain));
+    eprintln!(
+        "knee {lo:.1}…{hi:.1}° with the calibration, {plo:.1}…{phi:.1}° without; at most {d:.3}° apart"
+    );
+    assert!(
+        d < 0.5,
+        "knee {lo:.1}…{hi:.1}° with the calibration, {plo:.1}…{phi:.1}° without\n{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,7 +26,16 @@
 //! [joint.elbow]
 //! axis = [1.0, 0.0, 0.0]                  # hinge axis, unit, child segment frame (overrides the
 //!                                         # chain's `axis`)
+//! axis_parent = [0.0, 1.0, 0.0]           # optional: the same axis in the parent segment frame,
+//!                                         # sign matching `axis` (the child turns about it
+//!                                         # right-handed); without it the tracker takes the
+//!                                         # parent side from the start relation, whose relative
+//!                                         # heading is assumed
 //! ```
+//! `imu-cli calibrate` writes `axis_parent` for a hinge whose axis it estimated from the motion
+//! (both sides come out of one fit, `imu_core::calib::hinge`); `record`, `replay` and the GUI
+//! then set both sides on the tracker (`Tracker::set_hinge_axes`), as `replay` does with the
+//! axes it estimates itself. Files without it (older ones, or axes from `--move`) still load.
 //! The first four keys and the two `mag_` matrices are [`imu_core::pipeline::Calibration`]
 //! field by field (absent matrices: no magnetometer correction).
 
@@ -128,6 +137,41 @@ impl SensorCalibration {
 pub struct JointCalibration {
     /// Hinge axis, unit, child segment frame.
     pub axis: [f32; 3],
+    /// The same hinge axis in the parent segment frame (unit, sign consistent with `axis`), when
+    /// known: estimated from the motion together with `axis`. `None`: the tracker derives it
+    /// from the start relation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis_parent: Option<[f32; 3]>,
+}
+
+impl JointCalibration {
+    /// A hinge axis known on the child side only (child segment frame).
+    pub fn child_axis(axis: [f32; 3]) -> Self {
+        Self {
+            axis,
+            axis_parent: None,
+        }
+    }
+}
+
+/// The line (1-based) of `key` in the table `[joint.NAME]` of `text`, if it can be found.
+fn joint_key_line(text: &str, name: &str, key: &str) -> Option<u64> {
+    let headers = [format!("[joint.{name}]"), format!("[joint.\"{name}\"]")];
+    let mut in_table = false;
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.starts_with('[') {
+            in_table = headers.iter().any(|h| t.starts_with(h.as_str()));
+            continue;
+        }
+        if in_table
+            && t.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        {
+            return Some(i as u64 + 1);
+        }
+    }
+    None
 }
 
 /// A calibration file.
@@ -220,6 +264,22 @@ impl CalibrationFile {
                 }
             }
         }
+        for (name, j) in &f.joint {
+            let axes =
+                std::iter::once(("axis", Some(j.axis))).chain([("axis_parent", j.axis_parent)]);
+            for (key, axis) in axes {
+                let Some(a) = axis else { continue };
+                let norm = a.iter().map(|v| v * v).sum::<f32>().sqrt();
+                if !(norm.is_finite() && norm >= imu_core::chain::MIN_AXIS_NORM) {
+                    return Err(Error::Toml {
+                        path: path.to_path_buf(),
+                        line: joint_key_line(text, name, key),
+                        key: format!("joint.{name}.{key}"),
+                        message: format!("{a:?}: an axis needs finite values and a length > 0"),
+                    });
+                }
+            }
+        }
         Ok(f)
     }
 
@@ -279,8 +339,13 @@ mod tests {
         f.sensor.insert("imu".into(), c);
         f.joint.insert(
             "elbow".into(),
+            JointCalibration::child_axis([1.0, 0.0, 0.0]),
+        );
+        f.joint.insert(
+            "knee".into(),
             JointCalibration {
-                axis: [1.0, 0.0, 0.0],
+                axis: [0.0, 1.0, 0.0],
+                axis_parent: Some([0.0, 0.6, 0.8]),
             },
         );
         let text = f.to_toml();
@@ -288,6 +353,31 @@ mod tests {
         assert_eq!(back.sensor["imu"].gyr_bias_rad_s, c.gyr_bias_rad_s);
         assert!(back.sensor["imu"].gyr_var_rad2_s2[0].is_nan());
         assert_eq!(back.joint["elbow"].axis, [1.0, 0.0, 0.0]);
+        assert_eq!(back.joint["elbow"].axis_parent, None);
+        assert!(!text.contains("axis_parent = [1"), "{text}");
+        assert_eq!(back.joint["knee"].axis_parent, Some([0.0, 0.6, 0.8]));
+        // A file of before `axis_parent` loads; a bad parent axis is named with its line.
+        let old = "format = \"imu-chain-calibration\"\nversion = 1\n[joint.knee]\naxis = [0.0, 1.0, 0.0]\n";
+        assert_eq!(
+            CalibrationFile::parse(Path::new("c.toml"), old)
+                .unwrap()
+                .joint["knee"],
+            JointCalibration::child_axis([0.0, 1.0, 0.0])
+        );
+        let e = CalibrationFile::parse(
+            Path::new("c.toml"),
+            &format!("{old}axis_parent = [0.0, 0.0, 0.0]\n"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("c.toml:5:") && e.contains("joint.knee.axis_parent"),
+            "{e}"
+        );
+        let e = CalibrationFile::parse(Path::new("c.toml"), &format!("{old}axis_parent = 1\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.toml:5:"), "{e}");
         let e = CalibrationFile::parse(
             Path::new("c.toml"),
             &text.replace("gyr_bias_rad_s", "gyro_bias"),

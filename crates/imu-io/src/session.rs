@@ -67,7 +67,8 @@ use crate::sources::{Source, SourceEvent, SourceInfo};
 pub struct SessionConfig {
     /// The chain; `None` = independent sensors.
     pub chain: Option<LoadedChain>,
-    /// Calibration (bias, noise, mount, axes).
+    /// Calibration (bias, noise, mount, axes; a hinge axis with `axis_parent` is set on the
+    /// tracker on both sides).
     pub calibration: Option<CalibrationFile>,
     /// Pipeline configuration for every sensor (raw models: the thesis module by default).
     pub pipeline: PipelineConfig,
@@ -1339,7 +1340,9 @@ impl Session {
         Ok(())
     }
 
-    /// Hinges without axis: preset axes go to the tracker now; the rest get a collector.
+    /// Hinges with both sides of their axis in the calibration file, and hinges without axis
+    /// with a preset: their axes go to the tracker now; the other axis-less hinges get a
+    /// collector.
     fn setup_axes(&mut self) -> Result<()> {
         self.axis_collectors.clear();
         let joints: Vec<(usize, String, usize, usize)> = self
@@ -1351,6 +1354,32 @@ impl Session {
             .filter(|(_, j)| matches!(j.kind, Kind::Hinge { axis: None }))
             .map(|(i, j)| (i, j.name.as_str().to_string(), j.parent, j.child))
             .collect();
+        // Hinges whose axis the calibration file gives on both sides: both go to the tracker
+        // (the parent side otherwise follows from the start relation, with its assumed
+        // relative heading).
+        let calibrated: Vec<(usize, String, [f32; 3], [f32; 3])> = self
+            .chain
+            .spec
+            .joints()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, j)| {
+                let Kind::Hinge { axis: Some(a) } = j.kind else {
+                    return None;
+                };
+                let cal = self.cfg.calibration.as_ref()?.joint.get(j.name.as_str())?;
+                Some((i, j.name.as_str().to_string(), a.into(), cal.axis_parent?))
+            })
+            .collect();
+        for (j, name, axis, axis_parent) in calibrated {
+            if let Some(tr) = self.tracker.as_mut() {
+                tr.set_hinge_axes(j, axis, Some(axis_parent))
+                    .map_err(|e| Error::Core {
+                        origin: format!("calibration file: joint.{name}.axis_parent"),
+                        message: e.to_string(),
+                    })?;
+            }
+        }
         for (j, name, p, c) in joints {
             if let Some(est) = self.cfg.hinge_axes.get(&name).copied() {
                 self.apply_axes(j, &name, est)?;

@@ -2,9 +2,12 @@
 //! segment with H2's static calibrator; from a single-axis move, each sensor's rotation axis
 //! (principal axis of the bias-corrected rate) and, per hinge joint turned alone: the sensor's
 //! mount when the chain declares the hinge axis (H3's Wahba/Kabsch alignment of the measured axis
-//! to the declared one), else the hinge axis itself. Hinges that the chain gives no axis and that
+//! to the declared one), else the hinge axis itself. The move gives the axis no sign: it is the
+//! declared axis's (`mount · axis` pointing its way) or, undeclared, the replay's own estimate's
+//! convention (largest component positive in the child segment frame). Hinges that the chain gives no axis and that
 //! no move segment calibrated get the axis the session estimated from the whole recording's
-//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). From a
+//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict), on both sides
+//! (`axis` and `axis_parent`: what `replay` itself would use). From a
 //! magnetometer segment (`--mag`), each magnetometer's hard-iron offset and soft-iron matrix
 //! (`imu_core::calib::magnetic::fit_trimmed`: fitted twice, the second time without the
 //! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
@@ -265,9 +268,9 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                     let a_seg = child.mount * Vector3::new(ax[0], ax[1], ax[2]);
                     file.joint.insert(
                         j.name.as_str().to_string(),
-                        JointCalibration {
-                            axis: [a_seg.x, a_seg.y, a_seg.z],
-                        },
+                        // The move turns the child alone: it tells nothing of the parent side
+                        // (the replay estimates that from the motion, or derives it).
+                        JointCalibration::child_axis([a_seg.x, a_seg.y, a_seg.z]),
                     );
                 }
                 _ => eprintln!(
@@ -368,7 +371,8 @@ fn mag_calibration(
 /// Axes of the chain's axis-less hinges that no move segment calibrated, from the motion of the
 /// whole recording: a second pass collects clean rate pairs (`AxisEstimation::CollectOnly`, as
 /// `replay`'s first pass) and `imu_core::calib::hinge` fits them. Only `Reliable` fits are
-/// written; every such hinge gets a line on stderr.
+/// written, with both sides of the axis (`axis`, `axis_parent`); every such hinge gets a line
+/// on stderr.
 fn hinge_axes_from_motion(
     a: &CalibrateArgs,
     cfg: SessionConfig,
@@ -387,8 +391,14 @@ fn hinge_axes_from_motion(
                     "joint '{name}': hinge axis from the motion: {}",
                     e.describe()
                 );
-                file.joint
-                    .insert(name, JointCalibration { axis: e.axis_child });
+                // Both sides of the one fit, as `replay` would set them itself.
+                file.joint.insert(
+                    name,
+                    JointCalibration {
+                        axis: e.axis_child,
+                        axis_parent: Some(e.axis_parent),
+                    },
+                );
             }
             Ok(e) => eprintln!(
                 "joint '{name}': no axis written: the motion does not determine it ({})",
