@@ -4,15 +4,14 @@
 //! mount when the chain declares the hinge axis (H3's Wahba/Kabsch alignment of the measured axis
 //! to the declared one), else the hinge axis itself. The move gives the axis no sign: it is the
 //! declared axis's (`mount · axis` pointing its way) or, undeclared, the replay's own estimate's
-//! convention (largest component positive in the child segment frame). Hinges that the chain gives no axis and that
-//! no move segment calibrated get the axis the session estimated from the whole recording's
-//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict), on both sides
-//! (`axis` and `axis_parent`: what `replay` itself would use). From a
+//! convention (largest component positive in the child segment frame). Hinges that the chain
+//! gives no axis and that no move segment calibrated get the axis the session estimated from the
+//! whole recording's motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict),
+//! on both sides (`axis` and `axis_parent`: what `replay` itself would use). From a
 //! magnetometer segment (`--mag`), each magnetometer's hard-iron offset and soft-iron matrix
 //! (`imu_core::calib::magnetic::fit_trimmed`: fitted twice, the second time without the
-//! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
-//! file `record`, `replay` and the GUI accept.
-
+//! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as
+//! the calibration file `record`, `replay` and the GUI accept.
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -224,10 +223,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
             // negative gets a mount turned 180°). Without: the replay's own estimate's
             // convention (`AxisEstimation`: largest component positive in the child segment
             // frame), so that `calibrate` and a plain `replay` agree.
+            // (A measured axis about perpendicular to the declared one, as the chain's mount
+            // puts it, leaves both signs a quarter turn away: the sensor frame's convention
+            // stays.)
             let axis = axis.map(|ax| {
                 let a_seg = child.mount * Vector3::from(ax);
                 let flip = match declared {
-                    Some(decl) => a_seg.dot(&decl) < 0.0,
+                    Some(decl) => a_seg.dot(&decl) < -0.1,
                     None => a_seg[a_seg.iamax()] < 0.0,
                 };
                 if flip { ax.map(|v| -v + 0.0) } else { ax }
