@@ -185,7 +185,8 @@
 //! ([`Tracker::set_hinge_axes`]) needs no such assumption: its zero pose maps the child axis onto
 //! the parent axis and the child's gravity direction as well as possible onto the parent's
 //! (unless the axis is near vertical), so the constrained estimate and the differential angle
-//! share one zero. [`Tracker::set_start_angles`] declares the angles of the start pose, for a
+//! share one zero ([`Tracker::set_hinge_axes_fitted`]: the same for a hinge that keeps a known
+//! child axis while its parent side was fitted with another). [`Tracker::set_start_angles`] declares the angles of the start pose, for a
 //! chain that does not start in its zero pose (the rotations stay; only the angles' origin
 //! moves). [`Tracker::set_sensor_orientation`] and
 //! [`Tracker::set_joint_angles`] declare a start pose instead.
@@ -682,6 +683,11 @@ struct JointState {
     start_rot: UnitQuaternion<f32>,
     /// Calibrated parent-side hinge axis (parent segment frame), kept over re-initialisations.
     axis_parent: Option<Vector3<f32>>,
+    /// The child axis `axis_parent` was fitted with (child segment frame), where the joint
+    /// keeps another one ([`Tracker::set_hinge_axes_fitted`]), until the gravity start has fixed
+    /// the zero pose with it (`axis_parent` then becomes the image of the joint's axis);
+    /// `None`: `axis_parent` pairs with the joint's own axis.
+    axis_child_fit: Option<Vector3<f32>>,
     /// Fused: the constrained estimator's latest hinge angle (rad, same zero as the
     /// differential angle) and whether it may correct (converged, axis not vertical).
     constrained_angle_rad: f32,
@@ -898,6 +904,7 @@ impl Tracker {
             start_angle_rad: 0.0,
             start_rot: UnitQuaternion::identity(),
             axis_parent: None,
+            axis_child_fit: None,
             constrained_angle_rad: f32::NAN,
             constrained_ok: false,
             fused_bias_rad_s: 0.0,
@@ -1353,6 +1360,12 @@ impl Tracker {
             .inverse_transform_vector(&Vector3::z());
         self.set_relation(j, q_pc, 0.0);
         self.align_zero_with_gravity(j, &q_pc, &up_child);
+        let st = &mut self.joints[j];
+        if st.axis_child_fit.take().is_some() {
+            // The fitted pair has fixed the zero pose: from now on (a declared start angle
+            // below, a later restart) the joint's axis pairs with its image, as calibrated.
+            st.axis_parent = Some(st.planar.axis_parent);
+        }
         let start = self.joints[j].start_angle_rad;
         if start != 0.0 && matches!(self.chain.joints()[j].kind, Kind::Hinge { axis: Some(_) }) {
             let rel = self.joints[j].rel;
@@ -1385,6 +1398,10 @@ impl Tracker {
         }
         let turn = libm::atan2f(cal.dot(&u_perp.cross(&v_perp)), u_perp.dot(&v_perp));
         st.q_zero = axis_angle(&cal, turn) * st.q_zero;
+        if st.axis_child_fit.is_some() {
+            // The turn is about the fitted pair's axis: the joint's own axis turns with it.
+            st.planar.axis_parent = st.q_zero * st.planar.axis_child;
+        }
         let rel = st.q_zero * st.planar.rotation();
         st.spatial = SpatialJoint::new(rel);
         st.filtered_rel = rel;
@@ -1400,11 +1417,13 @@ impl Tracker {
             let mut ap = st.q_zero * a;
             if let Some(cal) = st.axis_parent {
                 // The calibrated parent-side axis wins (sign as given); turn the zero pose
-                // minimally onto it.
-                let swing = UnitQuaternion::rotation_between(&ap, &cal)
+                // minimally onto it. Fitted with another child axis than the joint's: the zero
+                // pose maps the fitted child axis onto it, and the joint's axis follows.
+                let fit = st.axis_child_fit.map(|f| st.q_zero * f);
+                let swing = UnitQuaternion::rotation_between(fit.as_ref().unwrap_or(&ap), &cal)
                     .unwrap_or_else(UnitQuaternion::identity);
                 st.q_zero = swing * st.q_zero;
-                ap = cal;
+                ap = if fit.is_some() { st.q_zero * a } else { cal };
             }
             st.planar = PlanarJoint::new(a, ap, hinge_angle_rad);
         } else {
@@ -2057,18 +2076,51 @@ impl Tracker {
         axis: [f32; 3],
         axis_parent: Option<[f32; 3]>,
     ) -> Result<(), TrackerError> {
+        self.set_hinge_axes_with(joint, axis, axis_parent, None)
+    }
+
+    /// [`set_hinge_axes`](Self::set_hinge_axes) for a hinge that keeps its known child axis
+    /// `axis` (child segment frame, e.g. declared in the chain) while its parent side
+    /// `axis_parent` (parent segment frame) was fitted together with another child axis,
+    /// `fit_child` (child segment frame, signed like `axis`; [`crate::calib::hinge`] gives both
+    /// sides of one fit). Pairing `axis` with `axis_parent` directly would swing the zero pose by
+    /// the angle between `axis` and `fit_child`; instead the zero pose is turned minimally so
+    /// that it maps `fit_child` onto `axis_parent` (the fitted pair fixes the relation the start
+    /// pose only assumed, such as the relative heading), and the parent-side axis of the joint
+    /// is the zero pose's image of `axis`. That is done where the gravity start takes the start
+    /// relation; from then on (a declared start angle, a later restart) the joint keeps that
+    /// image as its calibrated parent side. With `fit_child == axis` this is `set_hinge_axes`.
+    pub fn set_hinge_axes_fitted(
+        &mut self,
+        joint: usize,
+        axis: [f32; 3],
+        axis_parent: [f32; 3],
+        fit_child: [f32; 3],
+    ) -> Result<(), TrackerError> {
+        self.set_hinge_axes_with(joint, axis, Some(axis_parent), Some(fit_child))
+    }
+
+    fn set_hinge_axes_with(
+        &mut self,
+        joint: usize,
+        axis: [f32; 3],
+        axis_parent: Option<[f32; 3]>,
+        fit_child: Option<[f32; 3]>,
+    ) -> Result<(), TrackerError> {
         self.check_joint(joint)?;
-        let ap = match axis_parent {
-            None => None,
+        let unit = |v: Option<[f32; 3]>| match v {
+            None => Ok(None),
             Some(v) => {
                 let v = Vector3::from(v);
                 let n = v.norm();
                 if !n.is_finite() || n < crate::chain::MIN_AXIS_NORM {
                     return Err(TrackerError::BadAxis { joint });
                 }
-                Some(v / n)
+                Ok(Some(v / n))
             }
         };
+        let ap = unit(axis_parent)?;
+        let fit_child = unit(fit_child)?;
         let bad = TrackerError::BadAxis { joint };
         let axis_was_unknown =
             matches!(self.chain.joints()[joint].kind, Kind::Hinge { axis: None });
@@ -2098,6 +2150,7 @@ impl Tracker {
         st.active = active;
         st.flags.set(JointFlags::AXIS_UNKNOWN, false);
         self.joints[joint].axis_parent = ap;
+        self.joints[joint].axis_child_fit = fit_child;
         self.set_relation(joint, cur, angle);
         if was_ready {
             self.make_ready(joint);

@@ -575,3 +575,67 @@ fn fused_spherical_joint_with_two_axis_gyros_is_the_pure_differential_method() {
     assert_eq!(best.corrected_share, 0.0);
     assert_eq!(best.err_deg, thesis.err_deg);
 }
+
+/// Joint 0's hinge angles over `rec` of a gravity-start tracker whose chain declares `known`,
+/// after `setup` (the axes).
+fn hinge_angles(rec: &Recording, known: [f32; 3], setup: &dyn Fn(&mut Tracker)) -> Vec<f64> {
+    let mut tr = Tracker::new(&chain(known, None), &TrackerConfig::default()).unwrap();
+    setup(&mut tr);
+    rec.samples
+        .iter()
+        .map(|pair| {
+            tr.update(0, &pair[0]).unwrap();
+            tr.update(1, &pair[1]).unwrap();
+            let Some(JointAngles::Hinge { angle_rad }) = tr.joint_angles(0) else {
+                panic!("hinge expected");
+            };
+            f64::from(angle_rad)
+        })
+        .collect()
+}
+
+/// `set_hinge_axes_fitted`: with the fit's child axis equal to the joint's it is
+/// `set_hinge_axes`; with a known child axis 2° off the fitted pair (a declared axis and a
+/// sensor mounted 2° off, as the simulator's modules are), the fitted pair fixes the zero pose
+/// and the known axis follows, where pairing the known axis with the fitted parent side
+/// directly swings the zero pose by the 2°. Measured (60 s, seed 1): RMSE 0.778° with the
+/// fitted pair, 1.335° paired directly, 0.607° with the exact axis.
+#[test]
+fn a_fitted_parent_side_keeps_the_known_child_axis() {
+    let scene = scene();
+    let axis = axis_f32(&scene);
+    let rec = record(&scene, 60.0, 1, false, 0.5);
+    let same = hinge_angles(&rec, axis, &|tr| {
+        tr.set_hinge_axes(0, axis, Some(axis)).unwrap()
+    });
+    let fitted = hinge_angles(&rec, axis, &|tr| {
+        tr.set_hinge_axes_fitted(0, axis, axis, axis).unwrap()
+    });
+    let apart = same
+        .iter()
+        .zip(&fitted)
+        .map(|(a, b)| wrap(a - b).abs().to_degrees())
+        .fold(0.0, f64::max);
+    assert!(apart < 1e-3, "{apart}°");
+    let off = UnitQuaternion::from_axis_angle(
+        &nalgebra::Unit::new_normalize(Vector3::from(axis).cross(&Vector3::z())),
+        2.0f32.to_radians(),
+    );
+    let known: [f32; 3] = (off * Vector3::from(axis)).into();
+    let direct = hinge_angles(&rec, known, &|tr| {
+        tr.set_hinge_axes(0, known, Some(axis)).unwrap()
+    });
+    let fitted = hinge_angles(&rec, known, &|tr| {
+        tr.set_hinge_axes_fitted(0, known, axis, axis).unwrap()
+    });
+    let end = rec.samples.len() as f64 / RATE_HZ;
+    let (direct, fitted, exact) = (
+        rmse_deg(&rec, &direct, 0.0, end),
+        rmse_deg(&rec, &fitted, 0.0, end),
+        rmse_deg(&rec, &same, 0.0, end),
+    );
+    eprintln!(
+        "known axis 2° off: RMSE {fitted:.3}° (fitted pair) / {direct:.3}° (paired directly); exact axis {exact:.3}°"
+    );
+    assert!(fitted < direct, "{fitted:.3}° vs {direct:.3}°");
+}
