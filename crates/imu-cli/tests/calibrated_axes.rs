@@ -3,12 +3,11 @@
 //! parent side (an axis known on the child side only must not leave the knee angle to the start
 //! relation's assumed relative heading).
 
-mod common;
 mod real_common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use real_common::{Table, ok_output, tmp};
+use real_common::{Table, fixture, ok_output, tmp};
 
 /// The RMSE (degrees) of `quantity` in the error table `replay -q` printed to `stdout`.
 fn table_rmse(stdout: &str, quantity: &str) -> f64 {
@@ -155,13 +154,105 @@ fn range(a: &[f64]) -> (f64, f64) {
         })
 }
 
+/// The three-number vector after `label` in `text` (`[a, b, c]`).
+fn vector_after(text: &str, label: &str) -> [f64; 3] {
+    let at = text
+        .find(label)
+        .unwrap_or_else(|| panic!("no '{label}' in {text}"));
+    let rest = &text[at + label.len()..];
+    let (open, close) = (rest.find('[').unwrap(), rest.find(']').unwrap());
+    let v: Vec<f64> = rest[open + 1..close]
+        .split(',')
+        .map(|x| x.trim().parse().unwrap())
+        .collect();
+    [v[0], v[1], v[2]]
+}
+
+/// `chain` with `axis` declared for its hinge, written to `dir/declared.toml`.
+fn chain_with_axis(dir: &Path, chain: &Path, axis: [f64; 3]) -> PathBuf {
+    let text = std::fs::read_to_string(chain).unwrap();
+    let declared = text.replace(
+        "kind = \"hinge\"",
+        &format!(
+            "axis = [{}, {}, {}]\nkind = \"hinge\"",
+            axis[0], axis[1], axis[2]
+        ),
+    );
+    assert_ne!(declared, text);
+    let path = dir.join("declared.toml");
+    std::fs::write(&path, declared).unwrap();
+    path
+}
+
+/// A calibration file with only `[joint.knee]` and `joint_lines` in it.
+fn write_calibration(dir: &Path, name: &str, joint_lines: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        format!("format = \"imu-chain-calibration\"\nversion = 1\n\n[joint.knee]\n{joint_lines}"),
+    )
+    .unwrap();
+    path
+}
+
+/// The knee excerpt (Movella DOT, 24 s; fixture): replay estimates both sides of the knee axis
+/// and gives a plausible flexion (measured −15…94°). The same child axis given alone — in the
+/// chain, or in a calibration file as `calibrate` wrote it before `axis_parent` — left the
+/// parent side to the start relation, whose relative heading is assumed: −151…16°, drifting.
+/// Now replay's first pass fits the parent side for it; and a calibration file with both sides
+/// is used as given. Each must match the plain replay within a fraction of a degree (the axes
+/// here are read back from stderr with 4 decimals).
+#[test]
+fn a_child_side_hinge_axis_gets_its_parent_side() {
+    let dir = tmp("axis-parent");
+    let input = fixture("real_movella_knee1.csv.gz");
+    let chain = fixture("real_movella_knee.toml");
+    let (plain, err) = knee(&dir, "plain", &input, &chain, &[]);
+    let child = vector_after(&err, "axis (child segment frame)");
+    let parent = vector_after(&err, "parent side");
+    let (lo, hi) = range(&plain);
+    eprintln!("plain replay: knee {lo:.1}…{hi:.1}°, axis {child:?} / {parent:?}");
+    let v = |a: [f64; 3]| format!("[{}, {}, {}]", a[0], a[1], a[2]);
+    let both = write_calibration(
+        &dir,
+        "both.toml",
+        &format!("axis = {}\naxis_parent = {}\n", v(child), v(parent)),
+    );
+    let child_only = write_calibration(&dir, "child.toml", &format!("axis = {}\n", v(child)));
+    let declared = chain_with_axis(&dir, &chain, child);
+    let cases: [(&str, &Path, Vec<&str>); 3] = [
+        (
+            "calibration with both sides",
+            &chain,
+            vec!["--calibration", both.to_str().unwrap()],
+        ),
+        (
+            "calibration with the child side",
+            &chain,
+            vec!["--calibration", child_only.to_str().unwrap()],
+        ),
+        ("axis declared in the chain", &declared, vec![]),
+    ];
+    for (what, c, extra) in cases {
+        let (angles, err) = knee(&dir, what.replace(' ', "_").as_str(), &input, c, &extra);
+        let d = largest_difference(&angles, &plain);
+        let (lo, hi) = range(&angles);
+        eprintln!("{what}: knee {lo:.1}…{hi:.1}°, at most {d:.3}° from the plain replay");
+        assert!(
+            d < 0.5,
+            "{what}: knee {lo:.1}…{hi:.1}°, up to {d:.1}° from the plain replay's\n{err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The brief's repro on the whole knee1 log (`/work/shared/data`; skipped without it):
 /// `calibrate --rest none --mag 0:50` writes the knee axis it fits from the motion on both
 /// sides, and replaying with that file gives the plain replay's knee angle (before: the file
 /// had the child side only, −297…13.6° against −22…103°).
 #[test]
 fn calibrated_knee_axis_replays_as_the_plain_replay() {
-    let Some(data) = common::shared_data() else {
+    let Some(data) = real_common::shared_data() else {
         return;
     };
     let input = data.join("movella_dot_knee1.csv.gz");

@@ -349,7 +349,8 @@ fn replayed_chains_start_from_their_rest_and_track_their_joints() {
     // and what was integrated before the rest was recognised is dropped. Measured (seed 1):
     // fanuc-exp4 (thesis modules, 2-axis gyros) j5 0.17°, inclinations 0.31° / 0.65°, where
     // the release before gave 0.97° and 11.2° / 11.8°; chain5 (3-axis) hinges 0.5–1.3°,
-    // inclinations 0.2–1.9°, before 3.2–7.3° and up to 12.9°; fanuc-exp6 (a rigid group of two
+    // inclinations 0.2–1.9°, before 3.2–7.3° and up to 12.9° (0.3–1.3° and 0.2–2.1° since
+    // replay fits the hinges' parent side); fanuc-exp6 (a rigid group of two
     // 2-axis modules on the wrist, no joint) 1.7° / 2.0°, before 4.0° / 6.1° (its pipelines
     // did not track the bias: the chain has no joint, so it counted as independent sensors).
     let dir = tmp("chain-accuracy");
@@ -434,7 +435,8 @@ fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
 
 /// The simulated arm's spherical shoulder has ground truth per Z-Y-X component
 /// (`gt.shoulder_z.angle`, `_y`, `_x`): the error table scores them against the shoulder's yaw,
-/// pitch and roll. Measured (seed 1): 0.82 / 0.98 / 1.41°, elbow 0.67°, wrist 1.44°.
+/// pitch and roll. Measured (seed 1): 0.82 / 0.98 / 1.41°, elbow 0.64°, wrist 1.42° (0.67° and
+/// 1.44° before replay fitted the hinges' parent side).
 #[test]
 fn a_spherical_joints_components_are_scored_against_their_ground_truth() {
     let dir = tmp("shoulder");

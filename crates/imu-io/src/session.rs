@@ -25,7 +25,9 @@
 //! then angles; front ends print [`Session::drain_notes`]. Files (`imu-cli replay`): a first
 //! [`AxisEstimation::CollectOnly`] pass, [`Session::estimate_hinge_axes`], then the real pass
 //! with [`SessionConfig::hinge_axes`] set before the first sample (angles in every row). The
-//! axes used go to the MCAP as `hinge-axes` metadata records.
+//! axes used go to the MCAP as `hinge-axes` metadata records. A hinge whose child axis is known
+//! but not its parent side gets that side from the first pass too (see [`AxisEstimation`]); a
+//! calibration file's `axis_parent` gives it directly.
 //!
 //! Magnetometers: a file's are calibrated by a first pass over it
 //! ([`crate::mag_self_calibration`]); a live stream's, with [`SessionConfig::mag_online`], from
@@ -99,7 +101,9 @@ pub struct SessionConfig {
     pub lone_bias_from_filter: bool,
     /// Hinge axes known before the stream (by joint name), e.g. from a first pass
     /// ([`AxisEstimation::CollectOnly`] + [`Session::estimate_hinge_axes`]): set on the tracker
-    /// before the first sample. Only used for hinges the chain gives no axis.
+    /// before the first sample (both sides, `Tracker::set_hinge_axes`; for a hinge with an
+    /// axis, the estimate's `axis_child` replaces it: a parent-side estimate keeps the known
+    /// one). Takes precedence over the calibration file's `axis_parent`.
     pub hinge_axes: BTreeMap<String, HingeAxisEstimate>,
     /// Keep every sensor's clean magnetometer readings ([`Session::mag_readings`]) for a
     /// magnetometer calibration over the whole recording (at most [`MAG_READINGS_MAX`] per
@@ -349,6 +353,18 @@ fn sensor_gyro_axes(pc: &PipelineConfig, module: Option<u8>) -> [bool; 3] {
 /// that the child axis (child segment frame) has its largest-magnitude component positive; the
 /// hinge angle is then the right-handed rotation of the child about that axis, zero at the
 /// tracker's start pose.
+///
+/// **Known child axis, unknown parent side.** A hinge whose child axis is declared in the chain
+/// (or given by a calibration file without `axis_parent`) has its parent side derived from the
+/// start relation, whose relative heading is only assumed under a gravity start (a thigh's and
+/// a shank's sensors do not share a heading: on the Movella DOT knee1 log that made the knee
+/// angle drift to −297°, against −22…103° with both sides fitted). In a
+/// [`AxisEstimation::CollectOnly`] pass such hinges are fitted too: the estimate keeps the
+/// known child axis and carries the fit's pair, signed so that its child axis points the known
+/// axis's way ([`HingeAxisEstimate::fit_axis_child`]); preset, the pair fixes the start relation
+/// and the known axis follows (`Tracker::set_hinge_axes_fitted`). The caller presets it only
+/// with a reliable verdict. `Online` estimation leaves such hinges alone (changing the parent
+/// side in the middle of a stream would move the angles).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AxisEstimation {
     /// No estimation: such a hinge reports `NaN`.
@@ -390,14 +406,36 @@ pub struct HingeAxisEstimate {
     pub fit: HingeAxisFit,
     /// Recording time the estimate was made at, s (end of the data used).
     pub t_s: f64,
+    /// `Some`: the hinge's child axis was known (declared in the chain, or from a calibration
+    /// file without `axis_parent`) and is kept as `axis_child`; only the parent side is the
+    /// fit's, and this is the fit's child axis it pairs with (child segment frame, unit,
+    /// signed like the known one; the tracker takes the relation from this pair,
+    /// `Tracker::set_hinge_axes_fitted`). `None`: both sides are the fit's.
+    pub fit_axis_child: Option<[f32; 3]>,
 }
 
 impl HingeAxisEstimate {
+    /// With a known child axis ([`fit_axis_child`](Self::fit_axis_child)): the angle between it
+    /// and the fit's child axis, degrees.
+    pub fn known_child_deviation_deg(&self) -> Option<f32> {
+        let f = nalgebra::Vector3::from(self.fit_axis_child?);
+        Some(
+            f.angle(&nalgebra::Vector3::from(self.axis_child))
+                .to_degrees(),
+        )
+    }
+
     /// One line for logs: axes, verdict and quality figures.
     pub fn describe(&self) -> String {
         let f = &self.fit;
+        let child = match self.known_child_deviation_deg() {
+            Some(d) => {
+                format!("axis (child segment frame, as given; the fit's is {d:.2} deg from it)")
+            }
+            None => "axis (child segment frame)".to_string(),
+        };
         format!(
-            "axis (child segment frame) [{:.4}, {:.4}, {:.4}], parent side [{:.4}, {:.4}, {:.4}]; verdict {:?}: residual {:.3} rad/s of rms rate {:.3} rad/s ({:.1} %), excitation ratio {:.2e}, axis sigma {:.2}/{:.2} deg, sign correlation gyro {:.2} acc {:.2}, {} pairs",
+            "{child} [{:.4}, {:.4}, {:.4}], parent side [{:.4}, {:.4}, {:.4}]; verdict {:?}: residual {:.3} rad/s of rms rate {:.3} rad/s ({:.1} %), excitation ratio {:.2e}, axis sigma {:.2}/{:.2} deg, sign correlation gyro {:.2} acc {:.2}, {} pairs",
             self.axis_child[0],
             self.axis_child[1],
             self.axis_child[2],
@@ -427,6 +465,9 @@ struct AxisCollector {
     child_seg: usize,
     parent_sensor: usize,
     child_sensor: usize,
+    /// The hinge's child axis when it is known (child segment frame, unit): only the parent
+    /// side is estimated ([`HingeAxisEstimate::fit_axis_child`]).
+    known_child: Option<[f32; 3]>,
     pairs: Vec<GyroPair>,
     stride: u64,
     seen: u64,
@@ -486,15 +527,22 @@ impl AxisCollector {
         };
         let mut ac = mount(self.child_seg) * nalgebra::Vector3::from(fit.axis_child);
         let mut ap = mount(self.parent_seg) * nalgebra::Vector3::from(fit.axis_parent);
-        if ac[ac.iamax()] < 0.0 {
+        let known = self.known_child.map(nalgebra::Vector3::from);
+        // The sign convention (see `AxisEstimation`), or the known child axis's sign.
+        let flip = match &known {
+            Some(k) => ac.dot(k) < 0.0,
+            None => ac[ac.iamax()] < 0.0,
+        };
+        if flip {
             ac = -ac;
             ap = -ap;
         }
         Ok(HingeAxisEstimate {
-            axis_child: ac.into(),
+            axis_child: known.unwrap_or(ac).into(),
             axis_parent: ap.into(),
             fit,
             t_s,
+            fit_axis_child: known.is_some().then(|| ac.into()),
         })
     }
 }
@@ -1340,52 +1388,60 @@ impl Session {
         Ok(())
     }
 
-    /// Hinges with both sides of their axis in the calibration file, and hinges without axis
-    /// with a preset: their axes go to the tracker now; the other axis-less hinges get a
-    /// collector.
+    /// The calibration file's parent-side axis of hinge `name` (`axis_parent`), if it has one.
+    fn calibrated_parent_axis(&self, name: &str) -> Option<[f32; 3]> {
+        self.cfg.calibration.as_ref()?.joint.get(name)?.axis_parent
+    }
+
+    /// Every hinge's axes, before the first sample. A preset ([`SessionConfig::hinge_axes`])
+    /// goes to the tracker; else a hinge with both sides in the calibration file gets both;
+    /// else an axis-less hinge gets a collector (unless estimation is off), and so does, in a
+    /// [`AxisEstimation::CollectOnly`] pass, a hinge whose child axis alone is known (see
+    /// [`AxisEstimation`]).
     fn setup_axes(&mut self) -> Result<()> {
         self.axis_collectors.clear();
-        let joints: Vec<(usize, String, usize, usize)> = self
+        // (index, name, parent segment, child segment, child axis if known)
+        type HingeRow = (usize, String, usize, usize, Option<[f32; 3]>);
+        let joints: Vec<HingeRow> = self
             .chain
             .spec
             .joints()
             .iter()
             .enumerate()
-            .filter(|(_, j)| matches!(j.kind, Kind::Hinge { axis: None }))
-            .map(|(i, j)| (i, j.name.as_str().to_string(), j.parent, j.child))
-            .collect();
-        // Hinges whose axis the calibration file gives on both sides: both go to the tracker
-        // (the parent side otherwise follows from the start relation, with its assumed
-        // relative heading).
-        let calibrated: Vec<(usize, String, [f32; 3], [f32; 3])> = self
-            .chain
-            .spec
-            .joints()
-            .iter()
-            .enumerate()
-            .filter_map(|(i, j)| {
-                let Kind::Hinge { axis: Some(a) } = j.kind else {
-                    return None;
-                };
-                let cal = self.cfg.calibration.as_ref()?.joint.get(j.name.as_str())?;
-                Some((i, j.name.as_str().to_string(), a.into(), cal.axis_parent?))
+            .filter_map(|(i, j)| match j.kind {
+                Kind::Hinge { axis } => Some((
+                    i,
+                    j.name.as_str().to_string(),
+                    j.parent,
+                    j.child,
+                    axis.map(Into::into),
+                )),
+                Kind::Spherical => None,
             })
             .collect();
-        for (j, name, axis, axis_parent) in calibrated {
-            if let Some(tr) = self.tracker.as_mut() {
-                tr.set_hinge_axes(j, axis, Some(axis_parent))
-                    .map_err(|e| Error::Core {
-                        origin: format!("calibration file: joint.{name}.axis_parent"),
-                        message: e.to_string(),
-                    })?;
-            }
-        }
-        for (j, name, p, c) in joints {
+        for (j, name, p, c, axis) in joints {
             if let Some(est) = self.cfg.hinge_axes.get(&name).copied() {
                 self.apply_axes(j, &name, est)?;
                 continue;
             }
-            if self.cfg.axis_estimation == AxisEstimation::Off {
+            if let (Some(axis), Some(axis_parent)) = (axis, self.calibrated_parent_axis(&name)) {
+                // The parent side otherwise follows from the start relation, with its assumed
+                // relative heading.
+                if let Some(tr) = self.tracker.as_mut() {
+                    tr.set_hinge_axes(j, axis, Some(axis_parent))
+                        .map_err(|e| Error::Core {
+                            origin: format!("calibration file: joint.{name}.axis_parent"),
+                            message: e.to_string(),
+                        })?;
+                }
+                continue;
+            }
+            let collect = match (axis, self.cfg.axis_estimation) {
+                (_, AxisEstimation::Off) => false,
+                (None, _) => true,
+                (Some(_), mode) => mode == AxisEstimation::CollectOnly,
+            };
+            if !collect {
                 continue;
             }
             let (Some(&ps), Some(&cs)) = (self.segment_sensor.get(p), self.segment_sensor.get(c))
@@ -1403,6 +1459,7 @@ impl Session {
                 child_seg: c,
                 parent_sensor: ps,
                 child_sensor: cs,
+                known_child: axis,
                 pairs: Vec::new(),
                 stride: 1,
                 seen: 0,
@@ -1417,11 +1474,14 @@ impl Session {
 
     fn apply_axes(&mut self, joint: usize, name: &str, est: HingeAxisEstimate) -> Result<()> {
         if let Some(tr) = self.tracker.as_mut() {
-            tr.set_hinge_axes(joint, est.axis_child, Some(est.axis_parent))
-                .map_err(|e| Error::Core {
-                    origin: format!("estimated axis of hinge {name}"),
-                    message: e.to_string(),
-                })?;
+            match est.fit_axis_child {
+                Some(fit) => tr.set_hinge_axes_fitted(joint, est.axis_child, est.axis_parent, fit),
+                None => tr.set_hinge_axes(joint, est.axis_child, Some(est.axis_parent)),
+            }
+            .map_err(|e| Error::Core {
+                origin: format!("estimated axis of hinge {name}"),
+                message: e.to_string(),
+            })?;
         }
         if let Some(m) = &mut self.mcap {
             m.write_metadata("hinge-axes", axes_metadata(name, &est))?;
@@ -1712,8 +1772,10 @@ impl Session {
     }
 
     /// After a [`AxisEstimation::CollectOnly`] (or online) pass: estimates every axis-less
-    /// hinge that has no axis yet from the pairs collected, by joint name. Verdicts other than
-    /// [`HingeVerdict::Reliable`] are returned too (the caller decides and warns).
+    /// hinge that has no axis yet from the pairs collected, by joint name, and (after a
+    /// `CollectOnly` pass) the parent side of every hinge with a known child axis only
+    /// ([`HingeAxisEstimate::fit_axis_child`] is `Some` for those). Verdicts other
+    /// than [`HingeVerdict::Reliable`] are returned too (the caller decides and warns).
     pub fn estimate_hinge_axes(
         &self,
     ) -> Vec<(String, std::result::Result<HingeAxisEstimate, String>)> {
@@ -1722,6 +1784,24 @@ impl Session {
             .iter()
             .filter(|c| !c.done)
             .map(|c| (c.name.clone(), c.estimate(&self.chain.spec, t_s)))
+            .collect()
+    }
+
+    /// Names of the chain's hinges whose child axis is known (declared or calibrated) but whose
+    /// parent side is not (no `axis_parent` in the calibration file, no preset, not estimated
+    /// yet): what a [`AxisEstimation::CollectOnly`] pass also fits (see [`AxisEstimation`]).
+    pub fn hinges_without_parent_axis(&self) -> Vec<String> {
+        self.chain
+            .spec
+            .joints()
+            .iter()
+            .filter(|j| matches!(j.kind, Kind::Hinge { axis: Some(_) }))
+            .map(|j| j.name.as_str().to_string())
+            .filter(|n| {
+                self.calibrated_parent_axis(n).is_none()
+                    && !self.cfg.hinge_axes.contains_key(n)
+                    && !self.axis_estimates.iter().any(|(e, _)| e == n)
+            })
             .collect()
     }
 
@@ -2395,6 +2475,15 @@ fn axes_metadata(name: &str, est: &HingeAxisEstimate) -> BTreeMap<String, String
         ("joint".to_string(), name.to_string()),
         ("axis".to_string(), v(est.axis_child)),
         ("axis_parent".to_string(), v(est.axis_parent)),
+        (
+            "child_side".to_string(),
+            if est.fit_axis_child.is_some() {
+                "given"
+            } else {
+                "estimated"
+            }
+            .to_string(),
+        ),
         ("verdict".to_string(), format!("{:?}", est.fit.verdict)),
         (
             "rms_residual_rad_s".to_string(),

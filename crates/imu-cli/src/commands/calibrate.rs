@@ -27,7 +27,7 @@ use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::{CalibrateArgs, MagFitArg};
-use crate::commands::replay::hinge_axes_over_file;
+use crate::commands::replay::{has_child_axis, hinge_axes_over_file};
 use crate::common::{mag_refusal_hint, session_config};
 
 /// Parses `START:END` (seconds).
@@ -380,11 +380,22 @@ fn hinge_axes_from_motion(
     cfg: SessionConfig,
     file: &mut CalibrationFile,
 ) -> Result<()> {
+    let axis_less = cfg.chain.as_ref().is_some_and(|c| {
+        c.spec
+            .joints()
+            .iter()
+            .any(|j| matches!(j.kind, Kind::Hinge { axis: None }))
+    });
+    if !axis_less {
+        return Ok(());
+    }
     let Some(estimates) = hinge_axes_over_file(&a.input, &cfg, &mut |_| {})? else {
         return Ok(());
     };
     for (name, r) in estimates {
-        if file.joint.contains_key(&name) {
+        // (A hinge the chain gives an axis had only its parent side fitted, which `replay`
+        // does itself.)
+        if file.joint.contains_key(&name) || has_child_axis(&cfg, &name) {
             continue;
         }
         match r {

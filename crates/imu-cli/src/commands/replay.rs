@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
+use imu_core::chain::Kind;
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{
@@ -176,7 +177,10 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
 /// [`AxisEstimation::CollectOnly`]: clean gyro and acc pairs, no tracker) estimates the axes
 /// with `imu_core::calib::hinge`; they are then preset in `cfg` for the real pass, which sets
 /// them on the tracker before the first sample. A verdict other than `Reliable` is used
-/// anyway, with a warning. Prints the axes and the quality figures to stderr (unless `quiet`;
+/// anyway, with a warning. Hinges whose child axis alone is known (declared, or a calibration
+/// file without `axis_parent`) get the fit's parent side with the known child axis, only with a
+/// `Reliable` verdict and a fitted child axis within [`MAX_KNOWN_CHILD_DEVIATION_DEG`] of the
+/// known one (else the tracker derives it from the start relation, as before). Prints the axes and the quality figures to stderr (unless `quiet`;
 /// warnings always).
 fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> Result<()> {
     let bar = PassBar::new("hinge axes", quiet);
@@ -186,7 +190,34 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
         return Ok(());
     };
     for (name, r) in estimates {
+        // A hinge with a known child axis had only its parent side fitted: used when reliable,
+        // else that side follows from the start relation, as without the first pass.
         match r {
+            Ok(est) if est.fit_axis_child.is_some() => {
+                let deviation_deg = est.known_child_deviation_deg().unwrap_or(0.0);
+                if deviation_deg > MAX_KNOWN_CHILD_DEVIATION_DEG {
+                    if !quiet {
+                        eprintln!(
+                            "hinge {name}: the motion's fit does not confirm the given axis (its child axis is {deviation_deg:.1} deg from it, more than {MAX_KNOWN_CHILD_DEVIATION_DEG} deg), so its parent side is not used; it follows from the start relation: {}",
+                            est.describe()
+                        );
+                    }
+                } else if est.fit.verdict == HingeVerdict::Reliable {
+                    if !quiet {
+                        eprintln!(
+                            "hinge {name}: parent side of the given axis estimated from the motion: {}",
+                            est.describe()
+                        );
+                    }
+                    cfg.hinge_axes.insert(name, est);
+                } else if !quiet {
+                    eprintln!(
+                        "hinge {name}: the motion does not determine the parent side of the given axis ({:?}); it follows from the start relation: {}",
+                        est.fit.verdict,
+                        est.describe()
+                    );
+                }
+            }
             Ok(est) => {
                 if est.fit.verdict == HingeVerdict::Reliable {
                     if !quiet {
@@ -201,6 +232,13 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
                 }
                 cfg.hinge_axes.insert(name, est);
             }
+            Err(e) if has_child_axis(cfg, &name) => {
+                if !quiet {
+                    eprintln!(
+                        "hinge {name}: no parent side of the given axis could be estimated ({e}); it follows from the start relation"
+                    );
+                }
+            }
             Err(e) => eprintln!(
                 "warning: hinge {name}: no axis could be estimated ({e}); its angle stays NaN"
             ),
@@ -211,13 +249,38 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
     Ok(())
 }
 
+/// Largest angle (degrees) between a hinge's given child axis and the child axis of the fit
+/// whose parent side replay would use with it. Beyond it the fit is not of the hinge as given
+/// (a mount or a declaration that far off, or a fit of too little motion: the simulated arm's
+/// 2 s start rest gave a `Reliable` elbow fit 31° off its axis), and the pair would make
+/// no sense. The simulated chains' 2°-misaligned modules put the fits 0.2–2° off.
+const MAX_KNOWN_CHILD_DEVIATION_DEG: f32 = 10.0;
+
+/// Whether hinge `name` has a child axis before any estimate: declared in `cfg`'s chain or
+/// given by its calibration file.
+pub(crate) fn has_child_axis(cfg: &SessionConfig, name: &str) -> bool {
+    let declared = cfg.chain.as_ref().is_some_and(|c| {
+        c.spec
+            .joints()
+            .iter()
+            .any(|j| j.name.as_str() == name && matches!(j.kind, Kind::Hinge { axis: Some(_) }))
+    });
+    declared
+        || cfg
+            .calibration
+            .as_ref()
+            .is_some_and(|c| c.joint.contains_key(name))
+}
+
 /// One hinge's name and its fit (or why there is none).
 pub type HingeFit = (String, std::result::Result<HingeAxisEstimate, String>);
 
-/// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis: one
-/// pass of the session pipeline in [`AxisEstimation::CollectOnly`] (clean gyro and acc pairs,
-/// no tracker, no rows), then `imu_core::calib::hinge` per hinge. `None` when axis estimation
-/// is off or every hinge has an axis. `progress` is told how far the pass has got.
+/// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis, and
+/// parent-side fits for those whose child axis alone is known
+/// ([`HingeAxisEstimate::fit_axis_child`] is `Some`): one pass of the session
+/// pipeline in [`AxisEstimation::CollectOnly`] (clean gyro and acc pairs, no tracker, no rows),
+/// then `imu_core::calib::hinge` per hinge. `None` when axis estimation is off or every hinge
+/// has both sides of its axis. `progress` is told how far the pass has got.
 pub fn hinge_axes_over_file(
     input: &Path,
     cfg: &SessionConfig,
@@ -231,7 +294,7 @@ pub fn hinge_axes_over_file(
     first.axis_estimation = AxisEstimation::CollectOnly;
     first.collect_ticks = false;
     let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    if session.hinges_without_axis().is_empty() {
+    if session.hinges_without_axis().is_empty() && session.hinges_without_parent_axis().is_empty() {
         return Ok(None);
     }
     drive(source.as_mut(), &mut session, progress)?;

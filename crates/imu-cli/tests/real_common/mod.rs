@@ -14,7 +14,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 #[path = "../common/mod.rs"]
 mod common;
 #[allow(unused_imports)] // each test file uses some of them
-pub use common::{bin, fails, ok, ok_output, replay_to, simulate, tmp, validate_mcap};
+pub use common::{bin, fails, ok, ok_output, replay_to, shared_data, simulate, tmp, validate_mcap};
 
 /// A file in `<workspace>/fixtures`.
 pub fn fixture(name: &str) -> PathBuf {
