@@ -12,7 +12,8 @@
 //! acc_var_m2_s4 = [1e-4, 1e-4, 1e-4]      # accelerometer noise variance, (m/s^2)^2
 //! rest_samples = 500                      # optional: how many samples the rest segment had
 //! move_axis = [1.0, 0.0, 0.0]             # optional: principal rotation axis of the single-axis
-//!                                         # move, unit, sensor frame
+//!                                         # move, unit, sensor frame; its sign is a convention
+//!                                         # (the hinge's, see `principal_axis`), not the move's
 //! mount = [1.0, 0.0, 0.0, 0.0]            # optional: sensor -> segment rotation [w,x,y,z],
 //!                                         # overrides the chain's `mount`
 //! mag_hard_iron = [12.1, -3.4, 30.2]      # optional: magnetometer offset b (its own unit)
@@ -25,7 +26,16 @@
 //! [joint.elbow]
 //! axis = [1.0, 0.0, 0.0]                  # hinge axis, unit, child segment frame (overrides the
 //!                                         # chain's `axis`)
+//! axis_parent = [0.0, 1.0, 0.0]           # optional: the same axis in the parent segment frame,
+//!                                         # sign matching `axis` (the child turns about it
+//!                                         # right-handed); without it the tracker takes the
+//!                                         # parent side from the start relation, whose relative
+//!                                         # heading is assumed
 //! ```
+//! `imu-cli calibrate` writes `axis_parent` for a hinge whose axis it estimated from the motion
+//! (both sides come out of one fit, `imu_core::calib::hinge`); `record`, `replay` and the GUI
+//! then set both sides on the tracker (`Tracker::set_hinge_axes`), as `replay` does with the
+//! axes it estimates itself. Files without it (older ones, or axes from `--move`) still load.
 //! The first four keys and the two `mag_` matrices are [`imu_core::pipeline::Calibration`]
 //! field by field (absent matrices: no magnetometer correction).
 
@@ -56,7 +66,9 @@ pub struct SensorCalibration {
     /// Samples in the rest segment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rest_samples: Option<u32>,
-    /// Principal rotation axis of the single-axis move (unit, sensor frame).
+    /// Principal rotation axis of the single-axis move (unit, sensor frame). Its sign is a
+    /// convention, not the move's direction: [`principal_axis`]'s, or for the child sensor of a
+    /// hinge the one `imu-cli calibrate` chose for the hinge axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub move_axis: Option<[f32; 3]>,
     /// Sensor → segment rotation `[w, x, y, z]`.
@@ -125,6 +137,41 @@ impl SensorCalibration {
 pub struct JointCalibration {
     /// Hinge axis, unit, child segment frame.
     pub axis: [f32; 3],
+    /// The same hinge axis in the parent segment frame (unit, sign consistent with `axis`), when
+    /// known: estimated from the motion together with `axis`. `None`: the tracker derives it
+    /// from the start relation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis_parent: Option<[f32; 3]>,
+}
+
+impl JointCalibration {
+    /// A hinge axis known on the child side only (child segment frame).
+    pub fn child_axis(axis: [f32; 3]) -> Self {
+        Self {
+            axis,
+            axis_parent: None,
+        }
+    }
+}
+
+/// The line (1-based) of `key` in the table `[joint.NAME]` of `text`, if it can be found.
+fn joint_key_line(text: &str, name: &str, key: &str) -> Option<u64> {
+    let headers = [format!("[joint.{name}]"), format!("[joint.\"{name}\"]")];
+    let mut in_table = false;
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.starts_with('[') {
+            in_table = headers.iter().any(|h| t.starts_with(h.as_str()));
+            continue;
+        }
+        if in_table
+            && t.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        {
+            return Some(i as u64 + 1);
+        }
+    }
+    None
 }
 
 /// A calibration file.
@@ -230,6 +277,22 @@ impl CalibrationFile {
                 }
             }
         }
+        for (name, j) in &f.joint {
+            let axes =
+                std::iter::once(("axis", Some(j.axis))).chain([("axis_parent", j.axis_parent)]);
+            for (key, axis) in axes {
+                let Some(a) = axis else { continue };
+                let norm = a.iter().map(|v| v * v).sum::<f32>().sqrt();
+                if !(norm.is_finite() && norm >= imu_core::chain::MIN_AXIS_NORM) {
+                    return Err(Error::Toml {
+                        path: path.to_path_buf(),
+                        line: joint_key_line(text, name, key),
+                        key: format!("joint.{name}.{key}"),
+                        message: format!("{a:?}: an axis needs finite values and a length > 0"),
+                    });
+                }
+            }
+        }
         Ok(f)
     }
 
@@ -244,20 +307,20 @@ impl CalibrationFile {
 }
 
 /// Principal rotation axis of a set of angular-rate vectors (the eigenvector of `Σ ω ωᵀ` with
-/// the largest eigenvalue), unit, in the frame of the rates. The sign makes the mean rate's
-/// projection positive (the move's first direction counts), falling back to a positive largest
-/// component. NaN components count as 0 (a 2-axis gyro gives an axis in its x-y plane).
-/// `None` with fewer than 10 rates or no rotation.
+/// the largest eigenvalue), unit, in the frame of the rates. A hinge axis has no sign of its own
+/// and the move's direction must not give it one (a move that turns the joint negative would
+/// flip the axis): the sign is a convention, the largest-magnitude component positive. A caller
+/// that knows the axis in another frame (a chain's declared `axis`) chooses the sign there.
+/// NaN components count as 0 (a 2-axis gyro gives an axis in its x-y plane). `None` with fewer
+/// than 10 rates or no rotation.
 pub fn principal_axis(rates: &[[f32; 3]]) -> Option<[f32; 3]> {
     if rates.len() < 10 {
         return None;
     }
     let mut m = nalgebra::Matrix3::<f64>::zeros();
-    let mut mean = nalgebra::Vector3::<f64>::zeros();
     for r in rates {
         let v = nalgebra::Vector3::from(r.map(|x| if x.is_finite() { f64::from(x) } else { 0.0 }));
         m += v * v.transpose();
-        mean += v;
     }
     let eig = nalgebra::SymmetricEigen::new(m);
     let (k, lmax) = eig
@@ -269,19 +332,11 @@ pub fn principal_axis(rates: &[[f32; 3]]) -> Option<[f32; 3]> {
         return None;
     }
     let mut axis = eig.eigenvectors.column(k).into_owned();
-    let proj = axis.dot(&mean);
-    let flip = if proj.abs() > 1e-9 * rates.len() as f64 {
-        proj < 0.0
-    } else {
-        let big = axis
-            .iter()
-            .fold(0.0f64, |a, &x| if x.abs() > a.abs() { x } else { a });
-        big < 0.0
-    };
-    if flip {
+    if axis[axis.iamax()] < 0.0 {
         axis = -axis;
     }
-    Some([axis.x as f32, axis.y as f32, axis.z as f32])
+    // (+0.0 rather than −0.0 in a written file.)
+    Some([axis.x, axis.y, axis.z].map(|v| v as f32 + 0.0))
 }
 
 #[cfg(test)]
@@ -297,8 +352,13 @@ mod tests {
         f.sensor.insert("imu".into(), c);
         f.joint.insert(
             "elbow".into(),
+            JointCalibration::child_axis([1.0, 0.0, 0.0]),
+        );
+        f.joint.insert(
+            "knee".into(),
             JointCalibration {
-                axis: [1.0, 0.0, 0.0],
+                axis: [0.0, 1.0, 0.0],
+                axis_parent: Some([0.0, 0.6, 0.8]),
             },
         );
         let text = f.to_toml();
@@ -306,6 +366,31 @@ mod tests {
         assert_eq!(back.sensor["imu"].gyr_bias_rad_s, c.gyr_bias_rad_s);
         assert!(back.sensor["imu"].gyr_var_rad2_s2[0].is_nan());
         assert_eq!(back.joint["elbow"].axis, [1.0, 0.0, 0.0]);
+        assert_eq!(back.joint["elbow"].axis_parent, None);
+        assert!(!text.contains("axis_parent = [1"), "{text}");
+        assert_eq!(back.joint["knee"].axis_parent, Some([0.0, 0.6, 0.8]));
+        // A file of before `axis_parent` loads; a bad parent axis is named with its line.
+        let old = "format = \"imu-chain-calibration\"\nversion = 1\n[joint.knee]\naxis = [0.0, 1.0, 0.0]\n";
+        assert_eq!(
+            CalibrationFile::parse(Path::new("c.toml"), old)
+                .unwrap()
+                .joint["knee"],
+            JointCalibration::child_axis([0.0, 1.0, 0.0])
+        );
+        let e = CalibrationFile::parse(
+            Path::new("c.toml"),
+            &format!("{old}axis_parent = [0.0, 0.0, 0.0]\n"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("c.toml:5:") && e.contains("joint.knee.axis_parent"),
+            "{e}"
+        );
+        let e = CalibrationFile::parse(Path::new("c.toml"), &format!("{old}axis_parent = 1\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.toml:5:"), "{e}");
         let e = CalibrationFile::parse(
             Path::new("c.toml"),
             &text.replace("gyr_bias_rad_s", "gyro_bias"),
@@ -382,6 +467,14 @@ mod tests {
         let a = principal_axis(&rates).unwrap();
         let dot = a[0] * 0.6 + a[2] * 0.8;
         assert!(dot > 0.999, "{a:?}");
+        // The sign is the convention's, not the move's: the same move backwards (J5 of the
+        // thesis's experiment 1 turns 0 → −90°) gives the same axis.
+        let backwards: Vec<[f32; 3]> = rates.iter().map(|w| w.map(|v| -v)).collect();
+        assert_eq!(principal_axis(&backwards), Some(a));
+        let neg: Vec<[f32; 3]> = (0..50)
+            .map(|k| [-0.1 * (k as f32 + 1.0), 0.0, 0.0])
+            .collect();
+        assert_eq!(principal_axis(&neg), Some([1.0, 0.0, 0.0]));
         assert_eq!(principal_axis(&[[0.0; 3]; 20]), None);
     }
 }

@@ -2,14 +2,16 @@
 //! segment with H2's static calibrator; from a single-axis move, each sensor's rotation axis
 //! (principal axis of the bias-corrected rate) and, per hinge joint turned alone: the sensor's
 //! mount when the chain declares the hinge axis (H3's Wahba/Kabsch alignment of the measured axis
-//! to the declared one), else the hinge axis itself. Hinges that the chain gives no axis and that
-//! no move segment calibrated get the axis the session estimated from the whole recording's
-//! motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict). From a
+//! to the declared one), else the hinge axis itself. The move gives the axis no sign: it is the
+//! declared axis's (`mount · axis` pointing its way) or, undeclared, the replay's own estimate's
+//! convention (largest component positive in the child segment frame). Hinges that the chain
+//! gives no axis and that no move segment calibrated get the axis the session estimated from the
+//! whole recording's motion (`imu_core::calib::hinge`, written only with a `Reliable` verdict),
+//! on both sides (`axis` and `axis_parent`: what `replay` itself would use). From a
 //! magnetometer segment (`--mag`), each magnetometer's hard-iron offset and soft-iron matrix
 //! (`imu_core::calib::magnetic::fit_trimmed`: fitted twice, the second time without the
-//! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as the calibration
-//! file `record`, `replay` and the GUI accept.
-
+//! readings the first fit puts beyond three times its residual, e.g. near a magnet). Written as
+//! the calibration file `record`, `replay` and the GUI accept.
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -25,7 +27,7 @@ use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::{CalibrateArgs, MagFitArg};
-use crate::commands::replay::hinge_axes_over_file;
+use crate::commands::replay::{has_child_axis, hinge_axes_over_file};
 use crate::common::{mag_refusal_hint, session_config};
 
 /// Parses `START:END` (seconds).
@@ -259,6 +261,27 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                 Kind::Hinge { axis } => axis,
                 Kind::Spherical => None,
             };
+            // The move measures the axis up to its sign (`principal_axis` applies a convention
+            // in the sensor frame); the sign that counts is the segment frame's. With a
+            // declared axis: the one `child.mount · axis` shares with it (the smaller rotation
+            // for the mount fit; the move's direction must not decide, or a joint turned
+            // negative gets a mount turned 180°). Without: the replay's own estimate's
+            // convention (`AxisEstimation`: largest component positive in the child segment
+            // frame), so that `calibrate` and a plain `replay` agree.
+            // (A measured axis about perpendicular to the declared one, as the chain's mount
+            // puts it, leaves both signs a quarter turn away: the sensor frame's convention
+            // stays.)
+            let axis = axis.map(|ax| {
+                let a_seg = child.mount * Vector3::from(ax);
+                let flip = match declared {
+                    Some(decl) => a_seg.dot(&decl) < -0.1,
+                    None => a_seg[a_seg.iamax()] < 0.0,
+                };
+                if flip { ax.map(|v| -v + 0.0) } else { ax }
+            });
+            if let (Some(ax), Some(entry)) = (axis, file.sensor.get_mut(child.sensor.as_str())) {
+                entry.move_axis = Some(ax);
+            }
             match (axis, declared) {
                 (Some(ax), Some(decl)) if rc > 2.0 * rp => {
                     // The chain knows the hinge axis in the segment frame: the move measures it
@@ -292,9 +315,9 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                     let a_seg = child.mount * Vector3::new(ax[0], ax[1], ax[2]);
                     file.joint.insert(
                         j.name.as_str().to_string(),
-                        JointCalibration {
-                            axis: [a_seg.x, a_seg.y, a_seg.z],
-                        },
+                        // The move turns the child alone: it tells nothing of the parent side
+                        // (the replay estimates that from the motion, or derives it).
+                        JointCalibration::child_axis([a_seg.x, a_seg.y, a_seg.z]),
                     );
                 }
                 _ => eprintln!(
@@ -410,17 +433,29 @@ fn mag_calibration(
 /// Axes of the chain's axis-less hinges that no move segment calibrated, from the motion of the
 /// whole recording: a second pass collects clean rate pairs (`AxisEstimation::CollectOnly`, as
 /// `replay`'s first pass) and `imu_core::calib::hinge` fits them. Only `Reliable` fits are
-/// written; every such hinge gets a line on stderr.
+/// written, with both sides of the axis (`axis`, `axis_parent`); every such hinge gets a line
+/// on stderr.
 fn hinge_axes_from_motion(
     a: &CalibrateArgs,
     cfg: SessionConfig,
     file: &mut CalibrationFile,
 ) -> Result<()> {
+    let axis_less = cfg.chain.as_ref().is_some_and(|c| {
+        c.spec
+            .joints()
+            .iter()
+            .any(|j| matches!(j.kind, Kind::Hinge { axis: None }))
+    });
+    if !axis_less {
+        return Ok(());
+    }
     let Some(estimates) = hinge_axes_over_file(&a.input, &cfg, &mut |_| {})? else {
         return Ok(());
     };
     for (name, r) in estimates {
-        if file.joint.contains_key(&name) {
+        // (A hinge the chain gives an axis had only its parent side fitted, which `replay`
+        // does itself.)
+        if file.joint.contains_key(&name) || has_child_axis(&cfg, &name) {
             continue;
         }
         match r {
@@ -429,8 +464,14 @@ fn hinge_axes_from_motion(
                     "joint '{name}': hinge axis from the motion: {}",
                     e.describe()
                 );
-                file.joint
-                    .insert(name, JointCalibration { axis: e.axis_child });
+                // Both sides of the one fit, as `replay` would set them itself.
+                file.joint.insert(
+                    name,
+                    JointCalibration {
+                        axis: e.axis_child,
+                        axis_parent: Some(e.axis_parent),
+                    },
+                );
             }
             Ok(e) => eprintln!(
                 "joint '{name}': no axis written: the motion does not determine it ({})",
