@@ -345,3 +345,24 @@ fn calibrate_writes_hinge_axes_from_motion() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The thesis modules' 2-axis gyros give the hinge fit nothing: the warning says why and what
+/// to do instead, rather than only "0 usable samples".
+#[test]
+fn a_hinge_between_two_axis_gyros_says_why_it_has_no_axis() {
+    let d = tmp("axes-two-axis");
+    let (rec, _, no_axis) = simulate(&d, "fanuc-exp1", 8.0);
+    let (_, stderr) = run_ok(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--chain",
+        no_axis.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(
+        stderr.contains("hinge j5: no axis could be estimated")
+            && stderr.contains("a 2-axis gyro")
+            && stderr.contains("declare the hinge's `axis` in the chain"),
+        "{stderr}"
+    );
+}

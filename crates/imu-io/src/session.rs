@@ -474,6 +474,8 @@ struct AxisCollector {
     /// side is estimated ([`HingeAxisEstimate::fit_axis_child`]).
     known_child: Option<[f32; 3]>,
     pairs: Vec<GyroPair>,
+    /// Pairs left out because a gyro axis had no value (2-axis parts have no z).
+    incomplete: u64,
     stride: u64,
     seen: u64,
     motion_us: u64,
@@ -495,6 +497,7 @@ impl AxisCollector {
             .chain(&p.child_rad_s)
             .all(|v| v.is_finite());
         if !all_finite {
+            self.incomplete += 1;
             return;
         }
         let n2 = |v: &[f32; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
@@ -523,8 +526,15 @@ impl AxisCollector {
         chain: &imu_core::chain::ChainSpec,
         t_s: f64,
     ) -> std::result::Result<HingeAxisEstimate, String> {
-        let fit = estimate_hinge_axes(&self.pairs, &HingeParams::default())
-            .map_err(|e| format!("{e} (usable pairs with motion: {})", self.pairs.len()))?;
+        let fit = estimate_hinge_axes(&self.pairs, &HingeParams::default()).map_err(|e| {
+            let why = if self.pairs.is_empty() && self.incomplete > 0 {
+                // Every pair lacked an axis: a 2-axis gyro on one side or both.
+                "; every sample pair lacks a gyro axis (a 2-axis gyro, like the thesis's LPR503AL): the fit needs 3-axis rates on both sides; declare the hinge's `axis` in the chain instead"
+            } else {
+                ""
+            };
+            format!("{e} (usable pairs with motion: {}{why})", self.pairs.len())
+        })?;
         let mount = |seg: usize| {
             chain
                 .segment(seg)
@@ -1513,6 +1523,7 @@ impl Session {
                 child_sensor: cs,
                 known_child: axis,
                 pairs: Vec::new(),
+                incomplete: 0,
                 stride: 1,
                 seen: 0,
                 motion_us: 0,
