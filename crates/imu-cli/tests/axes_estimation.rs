@@ -11,29 +11,7 @@ use real_common::{Table, assert_same_rows, fixture, ok_output as run_ok, percent
 /// Simulates `scenario` for `seconds` into `dir/NAME.csv`; returns the recording, its chain and
 /// the chain with every `axis =` line removed.
 fn simulate(dir: &Path, scenario: &str, seconds: f64) -> (PathBuf, PathBuf, PathBuf) {
-    let csv = dir.join(format!("{scenario}.csv"));
-    let chain = dir.join(format!("{scenario}.toml"));
-    run_ok(&[
-        "simulate".as_ref(),
-        "--scenario".as_ref(),
-        scenario.as_ref(),
-        "--seconds".as_ref(),
-        seconds.to_string().as_ref(),
-        "--out".as_ref(),
-        csv.as_os_str(),
-        "--chain-out".as_ref(),
-        chain.as_os_str(),
-    ]);
-    let text = std::fs::read_to_string(&chain).unwrap();
-    assert!(text.contains("axis ="), "the scenario chain declares axes");
-    let stripped: String = text
-        .lines()
-        .filter(|l| !l.trim_start().starts_with("axis"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let no_axis = dir.join(format!("{scenario}.noaxis.toml"));
-    std::fs::write(&no_axis, stripped).unwrap();
-    (csv, chain, no_axis)
+    real_common::simulate_without_axes(dir, scenario, Some(seconds))
 }
 
 fn replay(input: &Path, chain: &Path, out: &Path) -> (Table, String) {

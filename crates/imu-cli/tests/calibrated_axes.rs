@@ -46,28 +46,9 @@ fn replay_table(input: &Path, chain: &Path, cal: Option<&Path>) -> String {
 #[test]
 fn a_negative_move_keeps_the_hinge_axis_sign() {
     let dir = tmp("axis-sign");
-    let csv = dir.join("e1.csv");
-    let chain = dir.join("e1.toml");
-    ok_output(&[
-        "simulate".as_ref(),
-        "--scenario".as_ref(),
-        "fanuc-exp1".as_ref(),
-        "--seed".as_ref(),
-        "1".as_ref(),
-        "--out".as_ref(),
-        csv.as_os_str(),
-        "--chain-out".as_ref(),
-        chain.as_os_str(),
-    ]);
+    let (csv, chain, no_axis) = real_common::simulate_without_axes(&dir, "fanuc-exp1", None);
     let text = std::fs::read_to_string(&chain).unwrap();
     assert!(text.contains("axis = [1.0"), "{text}");
-    let no_axis = dir.join("e1.noaxis.toml");
-    let stripped: String = text
-        .lines()
-        .filter(|l| !l.trim_start().starts_with("axis"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(&no_axis, stripped).unwrap();
     let plain = table_rmse(&replay_table(&csv, &chain, None), "j5");
     for (what, c) in [("declared axis", &chain), ("no axis", &no_axis)] {
         let cal = dir.join(format!("{}.cal.toml", what.replace(' ', "_")));

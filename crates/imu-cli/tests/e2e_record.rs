@@ -53,6 +53,18 @@ fn pty_pair(dir: &Path) -> Option<PtyPair> {
     Some(pair)
 }
 
+/// Waits until the recorder holds the port and its file has the MCAP header.
+fn wait_for_header(rec: &Path) {
+    let t0 = Instant::now();
+    while std::fs::metadata(rec).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "recorder did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 fn signal(child: &Child, sig: &str) {
     let st = Command::new("kill")
         .args([sig, &child.id().to_string()])
@@ -87,14 +99,7 @@ fn record_from_a_pty_equals_replaying_the_capture() {
         .unwrap();
     // Wait until the recorder holds the port (the file gets its header), then check that a
     // second recorder finds the port busy.
-    let t0 = Instant::now();
-    while std::fs::metadata(&rec).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "recorder did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_header(&rec);
     let e = fails(&[
         "record",
         "--serial",
@@ -372,14 +377,7 @@ fn a_live_recording_with_a_wrong_chain_fails_and_stays_readable() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while std::fs::metadata(&rec).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "recorder did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_header(&rec);
     let bytes = std::fs::read(&cap).unwrap();
     let mut tty = std::fs::OpenOptions::new()
         .write(true)

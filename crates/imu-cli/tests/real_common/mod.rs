@@ -130,6 +130,41 @@ impl Table {
 
 /// Writes `src` without its `*.mag_*` columns (comments kept) to `dst`: the same recording for
 /// the 6D (magnetometer-free) filters.
+/// Simulates `scenario` (seed 1) into `dir/NAME.csv`, for `seconds` or its whole run; returns
+/// the recording, its chain and the chain with every `axis =` line removed.
+pub fn simulate_without_axes(
+    dir: &Path,
+    scenario: &str,
+    seconds: Option<f64>,
+) -> (PathBuf, PathBuf, PathBuf) {
+    let csv = dir.join(format!("{scenario}.csv"));
+    let chain = dir.join(format!("{scenario}.toml"));
+    let mut args: Vec<std::ffi::OsString> = ["simulate", "--scenario", scenario, "--seed", "1"]
+        .iter()
+        .map(|a| a.into())
+        .collect();
+    if let Some(s) = seconds {
+        args.extend(["--seconds".into(), s.to_string().into()]);
+    }
+    args.extend([
+        "--out".into(),
+        csv.clone().into(),
+        "--chain-out".into(),
+        chain.clone().into(),
+    ]);
+    ok_output(&args);
+    let text = std::fs::read_to_string(&chain).unwrap();
+    assert!(text.contains("axis ="), "the scenario chain declares axes");
+    let stripped: String = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("axis"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let no_axis = dir.join(format!("{scenario}.noaxis.toml"));
+    std::fs::write(&no_axis, stripped).unwrap();
+    (csv, chain, no_axis)
+}
+
 pub fn strip_mag(src: &Path, dst: &Path) {
     let mut keep: Vec<bool> = Vec::new();
     map_csv(src, dst, |header, fields| {
