@@ -304,7 +304,8 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                         .map_err(|e| anyhow::anyhow!("joint '{}': mount fit: {e}", j.name))?;
                     let q = fit.rotation;
                     if let Some(entry) = file.sensor.get_mut(child.sensor.as_str()) {
-                        entry.mount = Some([q.w, q.i, q.j, q.k]);
+                        // (+ 0.0: no "-0.0" in the file.)
+                        entry.mount = Some([q.w, q.i, q.j, q.k].map(|v| v + 0.0));
                     }
                     eprintln!(
                         "joint '{}': mount of sensor '{}' from the move (rms residual {:.4} rad/s, gyro scale {:.4})",
