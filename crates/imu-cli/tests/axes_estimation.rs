@@ -15,15 +15,7 @@ fn simulate(dir: &Path, scenario: &str, seconds: f64) -> (PathBuf, PathBuf, Path
 }
 
 fn replay(input: &Path, chain: &Path, out: &Path) -> (Table, String) {
-    let (_, err) = run_ok(&[
-        "replay".as_ref(),
-        input.as_os_str(),
-        "--chain".as_ref(),
-        chain.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
-    (Table::read(out), err)
+    real_common::replay_with_chain(input, chain, out, &[])
 }
 
 /// Errors (degrees) of `est` against `gt` over rows where both are finite: the plain RMSE,

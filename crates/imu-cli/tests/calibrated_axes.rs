@@ -7,7 +7,7 @@ mod real_common;
 
 use std::path::{Path, PathBuf};
 
-use real_common::{Table, fixture, ok_output, tmp};
+use real_common::{fixture, ok_output, tmp};
 
 /// The RMSE (degrees) of `quantity` in the error table `replay -q` printed to `stdout`.
 fn table_rmse(stdout: &str, quantity: &str) -> f64 {
@@ -93,17 +93,7 @@ fn a_negative_move_keeps_the_hinge_axis_sign() {
 /// and stderr.
 fn knee(dir: &Path, name: &str, input: &Path, chain: &Path, extra: &[&str]) -> (Vec<f64>, String) {
     let out = dir.join(format!("{name}.csv"));
-    let mut args = vec![
-        "replay".as_ref(),
-        input.as_os_str(),
-        "--chain".as_ref(),
-        chain.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ];
-    args.extend(extra.iter().map(std::ffi::OsStr::new));
-    let (_, err) = ok_output(&args);
-    let t = Table::read(&out);
+    let (t, err) = real_common::replay_with_chain(input, chain, &out, extra);
     let deg = t
         .column("knee.angle")
         .iter()

@@ -130,6 +130,26 @@ impl Table {
 
 /// Writes `src` without its `*.mag_*` columns (comments kept) to `dst`: the same recording for
 /// the 6D (magnetometer-free) filters.
+/// `imu-cli replay INPUT --chain CHAIN --out OUT EXTRA…`: the estimates and stderr.
+pub fn replay_with_chain(
+    input: &Path,
+    chain: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> (Table, String) {
+    let mut args = vec![
+        "replay".as_ref(),
+        input.as_os_str(),
+        "--chain".as_ref(),
+        chain.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    let (_, err) = ok_output(&args);
+    (Table::read(out), err)
+}
+
 /// Simulates `scenario` (seed 1) into `dir/NAME.csv`, for `seconds` or its whole run; returns
 /// the recording, its chain and the chain with every `axis =` line removed.
 pub fn simulate_without_axes(
