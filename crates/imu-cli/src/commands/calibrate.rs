@@ -27,7 +27,7 @@ use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::{CalibrateArgs, MagFitArg};
-use crate::commands::replay::{has_child_axis, hinge_axes_over_file};
+use crate::commands::replay::{HingeFit, hinge_axes_over_file};
 use crate::common::{mag_refusal_hint, session_config};
 
 /// Parses `START:END` (seconds).
@@ -453,10 +453,15 @@ fn hinge_axes_from_motion(
     let Some(estimates) = hinge_axes_over_file(&a.input, &cfg, &mut |_| {})? else {
         return Ok(());
     };
-    for (name, r) in estimates {
+    for HingeFit {
+        name,
+        child_axis_known,
+        fit: r,
+    } in estimates
+    {
         // (A hinge the chain gives an axis had only its parent side fitted, which `replay`
         // does itself.)
-        if file.joint.contains_key(&name) || has_child_axis(&cfg, &name) {
+        if file.joint.contains_key(&name) || child_axis_known {
             continue;
         }
         match r {

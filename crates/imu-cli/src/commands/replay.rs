@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use anyhow::{Result, bail};
 use imu_core::calib::hinge::HingeVerdict;
-use imu_core::chain::Kind;
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::{
@@ -190,7 +189,12 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
     let Some(estimates) = estimates? else {
         return Ok(());
     };
-    for (name, r) in estimates {
+    for HingeFit {
+        name,
+        child_axis_known,
+        fit: r,
+    } in estimates
+    {
         // A hinge with a known child axis had only its parent side fitted: used when reliable,
         // else that side follows from the start relation, as without the first pass.
         match r {
@@ -233,7 +237,7 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
                 }
                 cfg.hinge_axes.insert(name, est);
             }
-            Err(e) if has_child_axis(cfg, &name) => {
+            Err(e) if child_axis_known => {
                 if !quiet {
                     eprintln!(
                         "hinge {name}: no parent side of the given axis could be estimated ({e}); it follows from the start relation"
@@ -257,24 +261,16 @@ fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> 
 /// no sense. The simulated chains' 2°-misaligned modules put the fits 0.2–2° off.
 const MAX_KNOWN_CHILD_DEVIATION_DEG: f32 = 10.0;
 
-/// Whether hinge `name` has a child axis before any estimate: declared in `cfg`'s chain or
-/// given by its calibration file.
-pub(crate) fn has_child_axis(cfg: &SessionConfig, name: &str) -> bool {
-    let declared = cfg.chain.as_ref().is_some_and(|c| {
-        c.spec
-            .joints()
-            .iter()
-            .any(|j| j.name.as_str() == name && matches!(j.kind, Kind::Hinge { axis: Some(_) }))
-    });
-    declared
-        || cfg
-            .calibration
-            .as_ref()
-            .is_some_and(|c| c.joint.contains_key(name))
+/// One hinge's fit from the first pass (or why there is none).
+pub struct HingeFit {
+    /// The joint.
+    pub name: String,
+    /// Whether its child axis was known before the pass (declared in the chain, or from the
+    /// calibration file): only its parent side was fitted.
+    pub child_axis_known: bool,
+    /// The fit.
+    pub fit: std::result::Result<HingeAxisEstimate, String>,
 }
-
-/// One hinge's name and its fit (or why there is none).
-pub type HingeFit = (String, std::result::Result<HingeAxisEstimate, String>);
 
 /// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis, and
 /// parent-side fits for those whose child axis alone is known
@@ -295,11 +291,22 @@ pub fn hinge_axes_over_file(
     first.axis_estimation = AxisEstimation::CollectOnly;
     first.collect_ticks = false;
     let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    if session.hinges_without_axis().is_empty() && session.hinges_without_parent_axis().is_empty() {
+    let child_only = session.hinges_without_parent_axis();
+    if session.hinges_without_axis().is_empty() && child_only.is_empty() {
         return Ok(None);
     }
     drive(source.as_mut(), &mut session, progress)?;
-    Ok(Some(session.estimate_hinge_axes()))
+    Ok(Some(
+        session
+            .estimate_hinge_axes()
+            .into_iter()
+            .map(|(name, fit)| HingeFit {
+                child_axis_known: child_only.contains(&name),
+                name,
+                fit,
+            })
+            .collect(),
+    ))
 }
 
 /// Entry point.
