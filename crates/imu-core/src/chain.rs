@@ -935,6 +935,7 @@ impl ChainSpec {
     }
 
     /// Whether segment `i` is a root (no parent joint).
+    #[inline]
     pub fn is_root(&self, i: usize) -> bool {
         i < self.segments.len() && self.parent_joint[i].is_none()
     }

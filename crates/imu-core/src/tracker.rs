@@ -1769,12 +1769,14 @@ impl Tracker {
 
     /// Whether root segment `i` takes its world orientation from its filter (when it has an
     /// output) rather than from its own gyro integration.
+    #[inline]
     fn root_uses_filter(&self, i: usize) -> bool {
         self.filter_is_root_source(i, 0)
     }
 
     /// Whether root `i` takes its orientation from its filter once its gyro has also missed
     /// the axes `missing` (bits; the current sample's).
+    #[inline]
     fn filter_is_root_source(&self, i: usize, missing: u8) -> bool {
         match self.cfg.root_source {
             RootSource::Filter => true,
@@ -2259,7 +2261,44 @@ impl Tracker {
     /// [`sensor_quat_6d_at`](Self::sensor_quat_6d_at) (both NaN until the sensor has started)
     /// and [`sensor_flags`](Self::sensor_flags) in one call, the row writer's per-sensor
     /// question (one lookup instead of four). `None` for an unknown sensor.
+    #[inline]
     pub fn sensor_row_at(&self, i: usize, t_us: u64) -> Option<SensorRow> {
+        // The common case first, inlined into the row writer: a root with the identity mount
+        // on its filter, sampled at `t_us` (or later). Its row is the filter's two
+        // orientations, as the general path below gives them (`sensor_quat`'s identity-mount
+        // shortcut, `sensor_quat_6d_at` at `dt = 0`).
+        if let Some(row) = self.sensor_row_current_root(i, t_us) {
+            return Some(row);
+        }
+        self.sensor_row_at_general(i, t_us)
+    }
+
+    /// [`sensor_row_at`](Self::sensor_row_at) for a started root `i` with the identity mount
+    /// whose orientation is its filter's (unit within `sensor_quat`'s tolerance), sampled at
+    /// `t_us` or later; `None` for every other case.
+    #[inline]
+    fn sensor_row_current_root(&self, i: usize, t_us: u64) -> Option<SensorRow> {
+        let s = self.sensors.get(i)?;
+        let o = s.ori.as_ref()?;
+        // (`is_root` also says `i` is a segment.)
+        let fast = s.started
+            && (self.mount_identity >> i) & 1 != 0
+            && s.last_t_us.is_some_and(|l| l >= t_us)
+            && self.chain.is_root(i)
+            && self.root_uses_filter(i);
+        if !fast {
+            return None;
+        }
+        let n2 = o.quat.iter().map(|v| v * v).sum::<f32>();
+        (libm::fabsf(n2 - 1.0) < 1e-3).then_some(SensorRow {
+            quat: o.quat,
+            quat_6d: o.quat_6d,
+            flags: s.flags,
+        })
+    }
+
+    /// [`sensor_row_at`](Self::sensor_row_at), every case.
+    fn sensor_row_at_general(&self, i: usize, t_us: u64) -> Option<SensorRow> {
         if i >= self.sensor_count() {
             return None;
         }

@@ -148,7 +148,27 @@ impl<W: Write> EstimatesWriter<W> {
         }
         let have_6d = row.quats_6d.len().min(self.quat_spans.len());
         let (spans_have, spans_pad) = self.quat_spans.split_at(have_6d);
-        for (i, (&(start, end), q6)) in spans_have.iter().zip(row.quats_6d).enumerate() {
+        // Same bits, same text: the leading sensors whose 6D quaternion is their quaternion (all
+        // of them without magnetometers) take a copy of their `quat` columns, one contiguous
+        // span, in one move.
+        let mut same = spans_have
+            .iter()
+            .zip(row.quats_6d.iter().zip(row.quats))
+            .take_while(|(_, (q6, q))| q6.map(f32::to_bits) == q.map(f32::to_bits))
+            .count();
+        if let (Some(&(from, _)), Some(&(_, to))) = (
+            spans_have.first(),
+            same.checked_sub(1).and_then(|k| spans_have.get(k)),
+        ) {
+            match buf.get(pos..).map(<[u8]>::len) {
+                Some(room) if to >= from && to - from <= room => {
+                    buf.copy_within(from..to, pos);
+                    pos += to - from;
+                }
+                _ => same = 0,
+            }
+        }
+        for (i, (&(start, end), q6)) in spans_have.iter().zip(row.quats_6d).enumerate().skip(same) {
             // Same bits, same text: copy the quaternion's columns (`w` compared first, the
             // cheap test that fails when a magnetometer or the tracker makes them differ).
             if let Some(q) = row.quats.get(i) {
@@ -166,17 +186,13 @@ impl<W: Write> EstimatesWriter<W> {
             pos = comma_quat7(buf, pos, nan4);
         }
         let have_flags = row.flags.len().min(self.n_sensors);
-        for &f in &row.flags[..have_flags] {
-            pos = comma_uint(buf, pos, f);
-        }
+        pos = comma_uints(buf, pos, &row.flags[..have_flags]);
         for _ in have_flags..self.n_sensors {
             pos = comma_uint(buf, pos, 0);
         }
         let n_joints = self.joints.len();
         let have_joint_flags = row.joint_flags.len().min(n_joints);
-        for &f in &row.joint_flags[..have_joint_flags] {
-            pos = comma_uint(buf, pos, f);
-        }
+        pos = comma_uints(buf, pos, &row.joint_flags[..have_joint_flags]);
         for _ in have_joint_flags..n_joints {
             pos = comma_uint(buf, pos, 0);
         }
@@ -338,6 +354,28 @@ fn comma_uint(buf: &mut [u8], pos: usize, v: u16) -> usize {
         return pos + 2 + usize::from(v >= 10) + usize::from(v >= 100);
     }
     comma_uint_general(buf, pos, v)
+}
+
+/// `,` and each of `values` in decimal at `buf[pos..]`, as [`comma_uint`] writes them one by
+/// one; returns the position after them. When all are single digits (flag words while nothing is
+/// flagged), two bytes each without a lookup or a length.
+#[inline(always)]
+fn comma_uints(buf: &mut [u8], pos: usize, values: &[u16]) -> usize {
+    // Every value is at most the OR of all of them.
+    if values.iter().fold(0, |a, &v| a | v) < 10 {
+        if let Some(dst) = buf.get_mut(pos..pos + 2 * values.len()) {
+            for (d, &v) in dst.chunks_exact_mut(2).zip(values) {
+                // `v < 10`, so the cast is lossless.
+                d.copy_from_slice(&[b',', b'0' + v as u8]);
+            }
+            return pos + 2 * values.len();
+        }
+    }
+    let mut pos = pos;
+    for &v in values {
+        pos = comma_uint(buf, pos, v);
+    }
+    pos
 }
 
 /// `",0"` … `",999"`, left-aligned in a little-endian `u32` (zero bytes after the text).
@@ -738,9 +776,9 @@ mod tests {
 
     #[test]
     fn rows_equal_per_value_formatting() {
-        // Random rows with 6D quaternions equal, one bit off, NaN or unrelated, and values on
-        // both sides of the fast path's range: every row must be what formatting each value
-        // with `push_fixed` gives.
+        // Random rows with 6D quaternions equal (in some rows all, in others the first one or
+        // two, or none), one bit off, NaN or unrelated, and values on both sides of the fast
+        // path's range: every row must be what formatting each value with `push_fixed` gives.
         let sensors: Vec<String> = (0..5).map(|i| format!("s{i}")).collect();
         let joints = vec![
             ("h".to_string(), JointColumns::Hinge),
@@ -767,14 +805,20 @@ mod tests {
                 .iter()
                 .enumerate()
                 .map(|(i, q)| match (row + i) % 4 {
+                    // Every eighth row all equal: the whole 6D block is one copy.
+                    _ if row % 8 == 5 => *q,
                     0 | 1 => *q,
                     2 => [q[0], f32::from_bits(q[1].to_bits() ^ 1), q[2], q[3]],
                     _ => [value(), value(), value(), value()],
                 })
                 .collect();
             let joint_vals = [[value(), value(), value()], [value(), value(), value()]];
+            // Every third row single digits only (the two-byte path), the others mixed.
             let flags: Vec<u16> = (0..5)
-                .map(|i| [0, 7, 16, 1234, u16::MAX][(row + i) % 5])
+                .map(|i| match row % 3 {
+                    0 => [0, 7, 1, 9, 8][(row + i) % 5],
+                    _ => [0, 7, 16, 1234, u16::MAX][(row + i) % 5],
+                })
                 .collect();
             // Short slices are padded with NaN (and flags with 0), each on its own; entries past
             // the sensor count are ignored.

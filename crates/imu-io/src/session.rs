@@ -2220,11 +2220,14 @@ impl Session {
         // estimates are the row's, at `t_us`: a sensor whose latest sample is older (modules on
         // their own clocks) is carried forward to it (`Tracker::sensor_quat_at`).
         for (seg, (q, q6)) in self.quats.iter_mut().zip(&mut self.quats_6d).enumerate() {
-            let row = tr.sensor_row_at(seg, t_us);
-            *q = row.map_or([f32::NAN; 4], |r| r.quat);
-            *q6 = row.map_or([f32::NAN; 4], |r| r.quat_6d);
+            let (quat, quat_6d, flags) = match tr.sensor_row_at(seg, t_us) {
+                Some(r) => (r.quat, r.quat_6d, r.flags.0),
+                None => ([f32::NAN; 4], [f32::NAN; 4], 0),
+            };
+            *q = quat;
+            *q6 = quat_6d;
             if let Some(f) = self.flags.get_mut(seg) {
-                *f = row.map_or(0, |r| r.flags.0);
+                *f = flags;
             }
         }
         let mut joint_msgs = Vec::new();

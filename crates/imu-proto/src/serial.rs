@@ -45,10 +45,28 @@ pub const MAX_WIRE_LEN: usize = MAX_ENCODED_LEN + 1;
 /// The frame CRC: CRC-32/ISO-HDLC (the zlib / Ethernet CRC-32: poly `0x04C11DB7`, init and
 /// xorout `0xFFFFFFFF`, reflected in and out, check value `0xCBF43926` for `"123456789"`).
 ///
-/// With the `std` feature the slice-by-16 implementation is used (16 KiB of tables; the CRC was
-/// a tenth of the host's replay time with one table); without it one 1 KiB table keeps
-/// microcontroller flash small. Both compute the same CRC.
+/// With the `std` feature the slice-by-16 implementation is used (16 KiB of tables); without it
+/// one 1 KiB table keeps microcontroller flash small. Both compute the same CRC. Frames are
+/// checked and sealed with [`crc32`], which computes this CRC faster on hosts.
 pub const CRC: Crc<u32, CrcTable> = Crc::<u32, CrcTable>::new(&CRC_32_ISO_HDLC);
+
+/// The frame CRC ([`CRC`]) of `bytes`, as the encoder writes it and the decoder checks it.
+///
+/// With the `std` feature it is computed by `crc32fast`: carry-less multiplication where the
+/// CPU has it (detected at run time), its own slice-by-16 tables otherwise; on x86-64 a sixth of
+/// the table lookups' instructions for a 32-module frame. Without `std` it is [`CRC`]. Both
+/// give the same value (tested on every length up to 600 bytes).
+#[inline]
+pub fn crc32(bytes: &[u8]) -> u32 {
+    #[cfg(feature = "std")]
+    {
+        crc32fast::hash(bytes)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        CRC.checksum(bytes)
+    }
+}
 
 /// Lookup-table layout of [`CRC`].
 #[cfg(feature = "std")]
@@ -76,6 +94,15 @@ const WIRE_OVERRUN: u8 = 1 << 6;
 const CONTENT_RESERVED: u8 = 1 << 7;
 /// Module byte bits 5–7 are reserved (0).
 const MODULE_RESERVED: u8 = !0x1F;
+
+/// The [`RecordFlags`] bits a content byte carries: its STALE and OVERRUN bits are the flags'
+/// bits 0 and 1 moved up by five, so they are one shift and mask away.
+#[inline(always)]
+const fn record_flags(content: u8) -> u8 {
+    const _: () =
+        assert!(WIRE_STALE >> 5 == RecordFlags::STALE && WIRE_OVERRUN >> 5 == RecordFlags::OVERRUN);
+    (content >> 5) & (RecordFlags::STALE | RecordFlags::OVERRUN)
+}
 
 /// One decoded (or to-be-encoded) master frame.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -235,7 +262,7 @@ fn write_body(
         write_record(&mut w, index, r, t_us)?.ok_or(overflow)?;
     }
     let len = w.pos;
-    let crc = CRC.checksum(w.buf.get(..len).ok_or(overflow)?);
+    let crc = crc32(w.buf.get(..len).ok_or(overflow)?);
     w.put(&crc.to_le_bytes()).ok_or(overflow)?;
     Ok(w.pos)
 }
@@ -409,13 +436,7 @@ fn decode_record_fast(
     } else {
         None
     };
-    let mut flags = 0;
-    if content & WIRE_STALE != 0 {
-        flags |= RecordFlags::STALE;
-    }
-    if content & WIRE_OVERRUN != 0 {
-        flags |= RecordFlags::OVERRUN;
-    }
+    let flags = record_flags(content);
     let rec = ModuleRecord {
         module,
         t_us: frame_t_us.wrapping_sub(u32::from(age)),
@@ -445,7 +466,7 @@ pub(crate) fn decode_body(body: &[u8], offset: u64, frame: &mut Frame) -> Result
     let mut stored = [0u8; 4];
     stored.copy_from_slice(crc_bytes);
     let stored = u32::from_le_bytes(stored);
-    let computed = CRC.checksum(payload);
+    let computed = crc32(payload);
     if stored != computed {
         return Err(Error::BadCrc {
             offset,
@@ -517,14 +538,7 @@ pub(crate) fn decode_body(body: &[u8], offset: u64, frame: &mut Frame) -> Result
         }
         let mut rec = ModuleRecord::empty(module, frame.t_us.wrapping_sub(age));
         rec.sample_seq = sample_seq;
-        let mut flags = 0;
-        if content & WIRE_STALE != 0 {
-            flags |= RecordFlags::STALE;
-        }
-        if content & WIRE_OVERRUN != 0 {
-            flags |= RecordFlags::OVERRUN;
-        }
-        rec.flags = RecordFlags(flags);
+        rec.flags = RecordFlags(record_flags(content));
         if content & HAS_ACC != 0 {
             rec.acc = Some(r.i16x3().ok_or(short(&r, 6))?);
         }
@@ -607,6 +621,24 @@ fn cobs_decode(enc: &[u8], out: &mut [u8]) -> Option<usize> {
     let (mut si, mut di) = (0usize, 0usize);
     while si < len {
         let code = usize::from(enc[si]);
+        // The common block (at most 15 data bytes, then a zero) away from the ends: one 16-byte
+        // window and the zero written into it, without the general loop's bookkeeping. The
+        // source window ends at least a byte before `enc` does, so the block is not the last
+        // one and does stand for a zero. Any other block takes the general path below.
+        if (1..=COBS_WINDOW).contains(&code) {
+            if let (Some(src), Some(dst)) = (
+                enc.get(si + 1..)
+                    .and_then(|s| s.first_chunk::<COBS_WINDOW>()),
+                out.get_mut(di..)
+                    .and_then(|d| d.first_chunk_mut::<COBS_WINDOW>()),
+            ) {
+                *dst = *src;
+                dst[code - 1] = 0;
+                si += code;
+                di += code;
+                continue;
+            }
+        }
         let end = si + code;
         if code == 0 || end > len {
             return None;
@@ -1185,6 +1217,9 @@ mod tests {
                 one.checksum(&data[..len]),
                 "len {len}"
             );
+            // The frames' CRC, whichever implementation the features chose (short inputs,
+            // one 16-byte fold, 64-byte folds and their tails).
+            assert_eq!(crc32(&data[..len]), one.checksum(&data[..len]), "len {len}");
         }
     }
 }
