@@ -165,6 +165,36 @@ fn chain5_without_axes_warns_on_weak_excitation() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// chain5 cut to its first 4 s: the segments start moving while every hinge turns by less
+/// than 3° (ground truth), so no axis is determined. Before the joint-rate criterion
+/// (`HingeParams::min_joint_rate_rad_s`) replay called h2–h4 `Reliable` with axes 56–83° from
+/// the simulator's and σ below 2°; measured after: every hinge's RMS joint rate 0.045–0.091 rad/s
+/// and every one warned about.
+#[test]
+fn short_chain5_warns_on_every_barely_turning_hinge() {
+    let dir = tmp("axes-chain5-short");
+    let (csv, _, no_axis) = simulate(&dir, "chain5", 4.0);
+    let input = Table::read(&csv);
+    for joint in ["h2", "h3", "h4", "h5"] {
+        let gt = input.column(&format!("gt.{joint}.angle"));
+        let range = gt.iter().fold(0f64, |m, v| m.max(v.abs())).to_degrees();
+        assert!(
+            range < 3.0,
+            "{joint} turns {range:.1}° in 4 s: not the case tested"
+        );
+    }
+    let (_, err) = replay(&csv, &no_axis, &dir.join("without.csv"));
+    for joint in ["h2", "h3", "h4", "h5"] {
+        assert!(
+            err.contains(&format!(
+                "warning: hinge {joint}: the estimated axis is NOT reliable (WeakExcitation)"
+            )),
+            "{joint}:\n{err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The Movella DOT knee log (chain without axis): finite angles in every row, within a
 /// physiological knee range (−30°…150°, generous for soft tissue and the start pose) and with
 /// a real flexion movement (5–95 % spread > 40°). Measured when written: −16.9…91.5°, spread 101°.

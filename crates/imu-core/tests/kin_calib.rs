@@ -293,7 +293,59 @@ fn hinge_axis_recovered_within_half_a_degree_from_noisy_data() {
         assert!(
             fit.axis_sigma_rad[0].to_degrees() < 0.5 && fit.axis_sigma_rad[1].to_degrees() < 0.5
         );
+        // The joint's own rate: amplitude 0.9 rad at f Hz is 0.9·2πf/√2 rms.
+        let Traj::Hinge { angle, .. } = joint else {
+            unreachable!()
+        };
+        let truth = angle.amp * std::f64::consts::TAU * angle.freq_hz / 2f64.sqrt();
+        let got = f64::from(fit.rms_joint_rate_rad_s);
+        assert!(
+            (got - truth).abs() < 0.1 * truth,
+            "trial {trial}: joint rate {got:.4} rad/s rms, truth {truth:.4}"
+        );
     }
+}
+
+/// A joint that turns by ±2° while its segments turn together by tens of degrees: every axis
+/// pair `j₁ = R·j₂` almost fits the common motion, so a small systematic error of the rates
+/// (a 0.6 °/s bias on each sensor here, as an unknown start bias leaves) moves the fit along
+/// that family — here by 6° with a σ of 0.5° and an eigenvalue ratio of 5e-3, both of which
+/// passed — so only the joint-rate criterion calls it weak.
+#[test]
+fn barely_turning_joint_is_weak_excitation() {
+    let mut rng = Rng(21);
+    let axis = rng.unit_vector();
+    let joint = Traj::Hinge {
+        axis,
+        angle: Sine::new(0.0, 2f64.to_radians(), 0.3, 0.0),
+    };
+    // A slow common motion (≈ 0.2 rad/s): the eigenvalue ratio of the fit stays well above its
+    // threshold, as on the simulated chains (see `HingeParams::min_joint_rate_rad_s`).
+    let root = Traj::Spherical {
+        roll: Sine::new(0.0, 0.3, 0.11, 0.4),
+        pitch: Sine::new(0.0, 0.25, 0.07, 1.9),
+        yaw: Sine::new(0.0, 0.4, 0.05, 3.1),
+    };
+    let (mut pairs, j1, j2) = hinge_pairs(&mut rng, root, joint, 0.005, 30.0);
+    let bias = 0.6f32.to_radians();
+    for p in &mut pairs {
+        p.parent_rad_s[0] += bias;
+        p.child_rad_s[1] -= bias;
+    }
+    let fit = estimate_hinge_axes(&pairs, &HingeParams::default()).unwrap();
+    let flip = if angle_deg(fit.axis_parent, &j1) > 90.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    let (e1, e2) = (
+        angle_deg(fit.axis_parent, &(j1 * flip)),
+        angle_deg(fit.axis_child, &(j2 * flip)),
+    );
+    eprintln!("axis errors {e1:.1}° {e2:.1}°, {fit:?}");
+    // (0.035 rad at 0.3 Hz: 0.047 rad/s rms at most, less along a wrong axis.)
+    assert!(fit.rms_joint_rate_rad_s < 0.05, "{fit:?}");
+    assert_eq!(fit.verdict, HingeVerdict::WeakExcitation, "{fit:?}");
 }
 
 #[test]

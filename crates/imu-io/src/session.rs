@@ -440,7 +440,7 @@ impl HingeAxisEstimate {
             None => "axis (child segment frame)".to_string(),
         };
         format!(
-            "{child} [{:.4}, {:.4}, {:.4}], parent side [{:.4}, {:.4}, {:.4}]; verdict {:?}: residual {:.3} rad/s of rms rate {:.3} rad/s ({:.1} %), excitation ratio {:.2e}, axis sigma {:.2}/{:.2} deg, sign correlation gyro {:.2} acc {:.2}, {} pairs",
+            "{child} [{:.4}, {:.4}, {:.4}], parent side [{:.4}, {:.4}, {:.4}]; verdict {:?}: residual {:.3} rad/s of rms rate {:.3} rad/s ({:.1} %), joint rate {:.3} rad/s rms, excitation ratio {:.2e}, axis sigma {:.2}/{:.2} deg, sign correlation gyro {:.2} acc {:.2}, {} pairs",
             self.axis_child[0],
             self.axis_child[1],
             self.axis_child[2],
@@ -451,6 +451,7 @@ impl HingeAxisEstimate {
             f.rms_residual_rad_s,
             f.rms_rate_rad_s,
             100.0 * f.rms_residual_rad_s / f.rms_rate_rad_s.max(1e-9),
+            f.rms_joint_rate_rad_s,
             f.excitation_ratio,
             f.axis_sigma_rad[0].to_degrees(),
             f.axis_sigma_rad[1].to_degrees(),
@@ -2600,6 +2601,10 @@ fn axes_metadata(name: &str, est: &HingeAxisEstimate) -> BTreeMap<String, String
         (
             "rms_rate_rad_s".to_string(),
             est.fit.rms_rate_rad_s.to_string(),
+        ),
+        (
+            "rms_joint_rate_rad_s".to_string(),
+            est.fit.rms_joint_rate_rad_s.to_string(),
         ),
         (
             "excitation_ratio".to_string(),

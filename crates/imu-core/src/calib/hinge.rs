@@ -31,8 +31,9 @@
 //! approximate 1-σ angle of each axis (`√(σ²·tr((JᵀJ)⁻¹)` per axis, `σ²` = residual variance).
 //! [`HingeVerdict`] says whether to trust it: a parent that never rotates off the axis (e.g.
 //! a fixed upper arm with only the elbow moving) leaves `j₁` undetermined, and the verdict is
-//! [`HingeVerdict::WeakExcitation`]; a large residual relative to the rates means the joint is
-//! not a hinge (or the data are bad): [`HingeVerdict::PoorFit`].
+//! [`HingeVerdict::WeakExcitation`], and so is a joint that hardly turns relative to its
+//! segments' common motion ([`HingeParams::min_joint_rate_rad_s`]); a large residual relative
+//! to the rates means the joint is not a hinge (or the data are bad): [`HingeVerdict::PoorFit`].
 //!
 //! **Signs.** The constraint holds for `±j₁` and `±j₂` independently. `j₁` is returned with its
 //! largest component positive. The sign of `j₂` relative to `j₁` is chosen so that the axial
@@ -105,6 +106,15 @@ pub struct HingeParams {
     pub min_excitation_ratio: f32,
     /// Verdict: largest acceptable 1-σ axis angle (rad).
     pub max_axis_sigma_rad: f32,
+    /// Verdict: smallest acceptable RMS joint rate `ω₂·j₂ − ω₁·j₁` over the used pairs (rad/s).
+    /// A joint that hardly turns while its segments move together leaves the axis free along
+    /// `j₁ = R·j₂` (every such pair fits a rigid motion); the statistical `axis_sigma_rad` does
+    /// not see that, because the residual is then set by the sensors' bias and scale errors,
+    /// not by noise. Measured with `imu-cli replay` of the simulated chain5 and human-arm runs
+    /// cut to 4 and 6 s (`simulate --seconds`) with the chain's axes removed: joints turned by
+    /// a few degrees gave 0.04–0.09 rad/s and axes 35–83° off with σ below 2°; every fit of the
+    /// 6–60 s runs within 11° of the true axis read 0.24–0.77 rad/s.
+    pub min_joint_rate_rad_s: f32,
     /// Verdict: largest acceptable RMS residual relative to the RMS rate (dimensionless).
     /// Exact hinges with gyro noise give a few percent; human knees (soft tissue, a little
     /// rotation and ab/adduction, 60 Hz sampling) about 0.25–0.3 (the Movella DOT knee logs);
@@ -128,6 +138,7 @@ impl Default for HingeParams {
             tolerance_rad: 1e-6,
             min_excitation_ratio: 1e-3,
             max_axis_sigma_rad: 2.0_f32.to_radians(),
+            min_joint_rate_rad_s: 0.15,
             max_relative_residual: 0.35,
             gravity_weight: 1.0,
             gravity_tolerance: 0.2,
@@ -157,6 +168,10 @@ pub struct HingeAxisFit {
     pub rms_residual_rad_s: f32,
     /// RMS of the rates over the used pairs, rad/s (scale for the residual).
     pub rms_rate_rad_s: f32,
+    /// RMS of the joint rate `ω₂·j₂ − ω₁·j₁` over the used pairs, rad/s (after the sign
+    /// choice): how much the joint itself turned. For axes off the true ones along the fit's
+    /// free direction it reads less than the true joint rate, never more.
+    pub rms_joint_rate_rad_s: f32,
     /// Smallest over largest eigenvalue of `JᵀJ` at the solution.
     pub excitation_ratio: f32,
     /// Approximate 1-σ angle of `[axis_parent, axis_child]`, rad (`INFINITY` if singular).
@@ -508,11 +523,20 @@ pub fn estimate_hinge_axes(
         sign_correlation = -sign_correlation;
         gravity_sign_correlation = -gravity_sign_correlation;
     }
+    let mut joint_sq = 0.0f32;
+    for (w1, w2, _) in pb.iter() {
+        let r = w2.dot(&j2) - w1.dot(&j1);
+        joint_sq += r * r;
+    }
+    let rms_joint_rate = libm::sqrtf(joint_sq / n as f32);
     let verdict = if rms_residual > params.max_relative_residual * rms_rate {
         HingeVerdict::PoorFit
     } else if excitation_ratio < params.min_excitation_ratio
         || axis_sigma_rad[0] > params.max_axis_sigma_rad
         || axis_sigma_rad[1] > params.max_axis_sigma_rad
+        // (A NaN joint rate is no evidence of motion.)
+        || rms_joint_rate.is_nan()
+        || rms_joint_rate < params.min_joint_rate_rad_s
     {
         HingeVerdict::WeakExcitation
     } else {
@@ -523,6 +547,7 @@ pub fn estimate_hinge_axes(
         axis_child: j2.into(),
         rms_residual_rad_s: rms_residual,
         rms_rate_rad_s: rms_rate,
+        rms_joint_rate_rad_s: rms_joint_rate,
         excitation_ratio,
         axis_sigma_rad,
         sign_correlation,
