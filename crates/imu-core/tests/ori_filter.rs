@@ -451,6 +451,32 @@ fn irregular_sample_times_and_gaps() {
     assert!(errors_deg(&a.quat_6d, &to_f64(&b.quat_6d)).0 < 0.5);
 }
 
+/// A sample lost in motion (the module's counter skipped: `GAP_BEFORE` from the pipeline, the
+/// next sample 20 ms after the last at 100 Hz) is integrated over the real step like any other:
+/// the flag is passed on and nothing restarts. Before, it restarted the inclination from the
+/// accelerometer, which under an external acceleration put it off by degrees (the simulated
+/// 5-link chain's outer hinge: 0.33° → 1.1° RMS over a run with one lost sample).
+#[test]
+fn a_lost_sample_is_no_gap_to_recover_from() {
+    let sim = Sim::default();
+    let ext = |t: f64| [2.0 * (3.0 * t).sin(), 1.5 * (2.0 * t).cos(), 0.0];
+    let mut steps = simulate(&sim, 20.0, rich_motion(0.5), ext, none);
+    let lost = 1200; // 12 s: in motion, under the external acceleration
+    steps.remove(lost);
+    let plain = run(OriParams::default(), &steps);
+    steps[lost].sample.flags.insert(SampleFlags::GAP_BEFORE);
+    let flagged = run(OriParams::default(), &steps);
+    assert!(flagged[lost].flags.contains(SampleFlags::GAP_BEFORE));
+    for (k, (a, b)) in plain.iter().zip(&flagged).enumerate() {
+        assert_eq!(a.quat, b.quat, "sample {k}");
+        assert_eq!(a.bias_rad_s, b.bias_rad_s, "sample {k}");
+    }
+    // A real gap (0.6 s without samples) is still one.
+    steps.drain(lost..lost + 60);
+    let outs = run(OriParams::default(), &steps);
+    assert!(outs[lost].flags.contains(SampleFlags::GAP_BEFORE));
+}
+
 #[test]
 fn block_correction_schedule_matches_per_sample_correction_at_1khz() {
     // The default corrects once per 5 ms block (every fifth sample at 1 kHz); `0` corrects at

@@ -585,9 +585,11 @@ impl OriFilter {
                 gap = true;
             }
         }
-        if flags.contains(SampleFlags::GAP_BEFORE) {
-            gap = true;
-        }
+        // (A `GAP_BEFORE` on the input — samples lost before this one, by the module's counter —
+        // is passed on but needs no recovery when the step itself is short: the rate is
+        // integrated over the real step. Recovering from one lost sample at 100 Hz cost a
+        // simulated 5-link chain's outer hinge 0.8° RMS: `recovery` restarts the inclination
+        // from the accelerometer, mid-motion.)
 
         // Gyro (an absent axis is neither read nor missing: its rate and bias stay 0).
         let gyr = &sample.gyr_rad_s;
