@@ -462,3 +462,71 @@ fn a_spherical_joints_components_are_scored_against_their_ground_truth() {
     // The torso's own sway (`gt.torso_z/_y.angle`) belongs to no joint of the chain.
     assert!(!stdout.contains("torso_z"), "{stdout}");
 }
+
+/// The error table replay prints (stdout of `replay -q`): quantity → (samples, RMSE °).
+fn error_table(stdout: &str) -> std::collections::BTreeMap<String, (u64, f64)> {
+    let mut rows = std::collections::BTreeMap::new();
+    for line in stdout.lines().skip_while(|l| !l.starts_with("error table")) {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() == 4 {
+            if let (Ok(n), Ok(rmse)) = (f[2].parse(), f[3].parse()) {
+                rows.insert(format!("{} {}", f[0], f[1]), (n, rmse));
+            }
+        }
+    }
+    rows
+}
+
+/// A simulated MCAP carries its ground truth (`/orientation/ground_truth/<sensor>`,
+/// `/joints/ground_truth`, each with the movement phase) and replay scores it as it scores the
+/// same run's imu-csv `gt.*` columns: the raw frames decode to the CSV's samples, so every
+/// orientation row is the same (samples and RMSE) and each joint is scored at its child's
+/// samples (the CSV at every row) to within 0.01°. Measured when written (human-arm, seed 1):
+/// elbow 0.644° both, wrist 1.420° / 1.421°, every inclination equal. Before, replay of an
+/// MCAP printed no table at all.
+#[test]
+fn replay_scores_a_simulated_mcaps_ground_truth_as_the_csvs() {
+    let dir = tmp("mcap-ground-truth");
+    let mcap = dir.join("arm.mcap");
+    let csv = dir.join("arm.csv");
+    let chain = common::simulate("human-arm", 20.0, &mcap);
+    common::simulate("human-arm", 20.0, &csv);
+    let table = |input: &std::path::Path| {
+        let stdout = ok(&[
+            "replay",
+            input.to_str().unwrap(),
+            "--chain",
+            chain.to_str().unwrap(),
+            "--out",
+            dir.join("est.csv").to_str().unwrap(),
+            "-q",
+        ]);
+        assert!(
+            stdout.contains("error table (RMSE, degrees, over gt.movement == 1)"),
+            "{stdout}"
+        );
+        error_table(&stdout)
+    };
+    let (from_mcap, from_csv) = (table(&mcap), table(&csv));
+    eprintln!("mcap {from_mcap:?}\ncsv {from_csv:?}");
+    assert_eq!(
+        from_mcap.keys().collect::<Vec<_>>(),
+        from_csv.keys().collect::<Vec<_>>()
+    );
+    for (q, (n, rmse)) in &from_mcap {
+        let (n_csv, rmse_csv) = from_csv[q];
+        assert!(*n > 500, "{q}: {n} samples");
+        if q.ends_with(" angle") {
+            assert!((rmse - rmse_csv).abs() < 0.01, "{q}: {rmse} vs {rmse_csv}");
+        } else {
+            assert_eq!((*n, *rmse), (n_csv, rmse_csv), "{q}");
+        }
+    }
+    // The ground-truth messages keep to the schemas the file declares.
+    if let Some(report) = common::validate_mcap(&mcap, false) {
+        eprintln!("validate_mcap: {report}");
+    } else {
+        common::skip("python mcap/jsonschema not installed: the MCAP is not validated here");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

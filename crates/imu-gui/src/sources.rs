@@ -107,7 +107,7 @@ fn scan_length(path: &Path, stop: &AtomicBool) -> Result<f64, FeedError> {
                 SourceEvent::Can(f) => see(f.t_us as f64 * 1e-6),
                 SourceEvent::CsvRow(row) => see(row.t_s),
                 SourceEvent::Sample { sample, .. } => see(sample.t_us as f64 * 1e-6),
-                SourceEvent::Idle => {}
+                SourceEvent::GroundTruth(_) | SourceEvent::Idle => {}
             },
             Ok(None) => break,
             // The readable part still has a length; playback reports the corruption itself.
@@ -355,7 +355,8 @@ impl Pacer {
             SourceEvent::Can(f) => Some(f.t_us as f64 * 1e-6),
             SourceEvent::CsvRow(row) => Some(row.t_s),
             SourceEvent::Sample { sample, .. } => Some(sample.t_us as f64 * 1e-6),
-            SourceEvent::Idle => None,
+            // (Ground truth goes with the samples it belongs to: it waits for nothing.)
+            SourceEvent::GroundTruth(_) | SourceEvent::Idle => None,
         };
         let t = self.relative(t_s);
         self.pending.push_back((t, event));

@@ -140,6 +140,10 @@ struct OrientationMsg<'a> {
     t_us: u64,
     quat_wxyz: [Option<f32>; 4],
     flags: u16,
+    /// Ground truth only: whether the trajectory is in a movement phase (imu-csv's
+    /// `gt.movement`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    movement: Option<bool>,
 }
 
 /// One joint's entry in a `/joints` message.
@@ -170,6 +174,9 @@ struct JointsMsg<'a> {
     timestamp: Time,
     t_us: u64,
     joints: &'a [JointMsg],
+    /// Ground truth only, as [`OrientationMsg::movement`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    movement: Option<bool>,
 }
 
 #[derive(Serialize)]
@@ -472,29 +479,87 @@ impl McapSink {
         q: [f32; 4],
         flags: u16,
     ) -> Result<()> {
+        let topic = topic_orientation(sensor);
+        self.orientation_msg(&topic, sensor, t_ns, t_us, q, flags, None)
+    }
+
+    /// An `imu_chain.Orientation` message on `topic`.
+    #[allow(clippy::too_many_arguments)]
+    fn orientation_msg(
+        &mut self,
+        topic: &str,
+        sensor: &str,
+        t_ns: u64,
+        t_us: u64,
+        q: [f32; 4],
+        flags: u16,
+        movement: Option<bool>,
+    ) -> Result<()> {
         let msg = OrientationMsg {
             timestamp: time(t_ns),
             sensor,
             t_us,
             quat_wxyz: q.map(opt),
             flags,
+            movement,
         };
-        self.write_json(
-            &topic_orientation(sensor),
-            "imu_chain.Orientation",
-            t_ns,
-            &msg,
-        )
+        self.write_json(topic, "imu_chain.Orientation", t_ns, &msg)
     }
 
     /// All joints' angles.
     pub fn write_joints(&mut self, t_ns: u64, t_us: u64, joints: &[JointMsg]) -> Result<()> {
+        self.joints_msg(TOPIC_JOINTS, t_ns, t_us, joints, None)
+    }
+
+    /// An `imu_chain.JointAngles` message on `topic`.
+    fn joints_msg(
+        &mut self,
+        topic: &str,
+        t_ns: u64,
+        t_us: u64,
+        joints: &[JointMsg],
+        movement: Option<bool>,
+    ) -> Result<()> {
         let msg = JointsMsg {
             timestamp: time(t_ns),
             t_us,
             joints,
+            movement,
         };
-        self.write_json(TOPIC_JOINTS, "imu_chain.JointAngles", t_ns, &msg)
+        self.write_json(topic, "imu_chain.JointAngles", t_ns, &msg)
+    }
+
+    /// Ground truth of one sample (the simulator's): the true sensor → world orientation `q`
+    /// of `sensor` on `/orientation/ground_truth/<sensor>`, and whether the trajectory is in a
+    /// movement phase. `replay` scores it ([`crate::sources::GroundTruth`]).
+    pub fn write_ground_truth_orientation(
+        &mut self,
+        sensor: &str,
+        t_ns: u64,
+        t_us: u64,
+        q: [f32; 4],
+        movement: bool,
+    ) -> Result<()> {
+        let topic = format!("{}{sensor}", crate::sources::TOPIC_GT_ORIENTATION_PREFIX);
+        self.orientation_msg(&topic, sensor, t_ns, t_us, q, 0, Some(movement))
+    }
+
+    /// Ground-truth joint angles (the simulator's) on [`crate::sources::TOPIC_GT_JOINTS`],
+    /// named as imu-csv's `gt.<name>.angle` columns, with the movement phase.
+    pub fn write_ground_truth_joints(
+        &mut self,
+        t_ns: u64,
+        t_us: u64,
+        joints: &[JointMsg],
+        movement: bool,
+    ) -> Result<()> {
+        self.joints_msg(
+            crate::sources::TOPIC_GT_JOINTS,
+            t_ns,
+            t_us,
+            joints,
+            Some(movement),
+        )
     }
 
     /// Segment poses as `foxglove.FrameTransforms`.

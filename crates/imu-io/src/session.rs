@@ -62,7 +62,7 @@ use crate::error::{Error, Result};
 use crate::estimates::{EstimateRow, EstimatesWriter, JointColumns};
 use crate::imu_csv::{CsvLayout, CsvRow};
 use crate::mcap_io::{JointMsg, LinkStatsMsg, McapSink, ModuleStatsMsg, Transform};
-use crate::sources::{Source, SourceEvent, SourceInfo};
+use crate::sources::{GroundTruth, Source, SourceEvent, SourceInfo};
 
 /// Session settings.
 #[derive(Debug, Clone)]
@@ -880,6 +880,45 @@ impl ErrorTable {
     }
 }
 
+/// Most ground-truth messages of one queue of [`PendingGroundTruth`] waiting for their samples
+/// (normally a frame's worth, ~10 ms; the bound only matters for a sensor no sample of which
+/// is processed).
+const GT_PENDING_MAX: usize = 4096;
+
+/// An MCAP recording's ground truth ([`SourceEvent::GroundTruth`]) not scored yet. A message
+/// is scored once the samples it belongs to are processed: an orientation when its sensor's
+/// latest sample has reached its time, joint angles when every sensor's has (the raw channels
+/// of a recording are logged when the master forwards them, after the ground truth of the
+/// samples they carry). A message that says it is outside a movement phase is not scored,
+/// as an imu-csv row with `gt.movement` 0 is not.
+#[derive(Debug, Default)]
+struct PendingGroundTruth {
+    // (Each queue holds at most `GT_PENDING_MAX` messages.)
+    /// By sensor name: `(t_us, [w, x, y, z])`, in time order.
+    orientation: BTreeMap<String, VecDeque<(u64, [f32; 4])>>,
+    /// `(t_us, [(name, angle_rad)])`, in time order.
+    joints: VecDeque<(u64, Vec<(String, f32)>)>,
+    /// Whether any ground truth has arrived (then every processed sample looks here).
+    any: bool,
+}
+
+/// The value a `gt.<name>.angle` column scores ([`gt_joint_target`]): hinge `j`'s angle, or
+/// component `component` (0 roll, 1 pitch, 2 yaw) of spherical joint `j`, at `t_us`.
+fn joint_value_at(tr: &Tracker, j: usize, component: Option<u8>, t_us: u64) -> Option<f32> {
+    match (tr.joint_angles_at(j, t_us)?, component) {
+        (JointAngles::Hinge { angle_rad }, None) => Some(angle_rad),
+        (
+            JointAngles::Spherical {
+                roll_rad,
+                pitch_rad,
+                yaw_rad,
+            },
+            Some(c),
+        ) => [roll_rad, pitch_rad, yaw_rad].get(usize::from(c)).copied(),
+        _ => None,
+    }
+}
+
 /// What a `gt.<name>.angle` column scores: the hinge `name`, or, for `<joint>_x`, `_y` or `_z`
 /// of a spherical joint (the simulator's names for its Z-Y-X components), that joint's roll,
 /// pitch or yaw (component 0, 1, 2).
@@ -1012,6 +1051,8 @@ pub struct Session {
     /// Per `gt.<name>.angle` column: the joint it scores and, for a component of a spherical
     /// joint (`<joint>_x`, `_y`, `_z`), which one (0 roll, 1 pitch, 2 yaw).
     gt_joint_index: Vec<Option<(usize, Option<u8>)>>,
+    /// An MCAP recording's ground truth waiting for the samples it belongs to.
+    gt_pending: PendingGroundTruth,
     csv_layout: Option<CsvLayout>,
     quats: Vec<[f32; 4]>,
     quats_6d: Vec<[f32; 4]>,
@@ -1094,6 +1135,7 @@ impl Session {
             errors: ErrorTable::default(),
             gt_quat_sensor: Vec::new(),
             gt_joint_index: Vec::new(),
+            gt_pending: PendingGroundTruth::default(),
             csv_layout: csv_layout.cloned(),
             quats: Vec::new(),
             quats_6d: Vec::new(),
@@ -2035,6 +2077,127 @@ impl Session {
                 let s = self.sensor_for_name(&sensor);
                 self.push_group(&[(s, Input::Si(sample))], false, None)
             }
+            SourceEvent::GroundTruth(gt) => {
+                let p = &mut self.gt_pending;
+                p.any = true;
+                let movement = match &gt {
+                    GroundTruth::Orientation { movement, .. }
+                    | GroundTruth::Joints { movement, .. } => *movement,
+                };
+                if movement.is_some() {
+                    self.errors.movement_mask = true;
+                }
+                if movement == Some(false) {
+                    return Ok(());
+                }
+                // (A message no processed sample ever reaches — ground truth of a sensor the
+                // session does not track — would wait for good: the oldest go beyond the bound.)
+                match gt {
+                    GroundTruth::Orientation {
+                        sensor,
+                        t_us,
+                        quat_wxyz,
+                        ..
+                    } => {
+                        let q = p.orientation.entry(sensor).or_default();
+                        if q.len() >= GT_PENDING_MAX {
+                            q.pop_front();
+                        }
+                        q.push_back((t_us, quat_wxyz));
+                    }
+                    GroundTruth::Joints {
+                        t_us, angles_rad, ..
+                    } => {
+                        if p.joints.len() >= GT_PENDING_MAX {
+                            p.joints.pop_front();
+                        }
+                        p.joints.push_back((t_us, angles_rad));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Scores the pending MCAP ground truth that the samples processed so far reach, after a
+    /// sample of session sensor `sensor` (see [`PendingGroundTruth`]). Each message is scored
+    /// at its own time (`Tracker::sensor_quat_at`, `Tracker::joint_angles_at`), as a CSV row is.
+    fn score_ground_truth(&mut self, sensor: usize) {
+        let Some(tr) = self.tracker.as_ref() else {
+            return;
+        };
+        let spec = &self.chain.spec;
+        let st = &self.sensors[sensor];
+        let t_now = st.last_clean.t_us;
+        if let Some(queue) = self.gt_pending.orientation.get_mut(&st.name) {
+            let seg = spec
+                .sensor_index(&st.name)
+                .or_else(|| spec.segment_index(&st.name));
+            let entry = match self
+                .errors
+                .orientation
+                .iter()
+                .position(|o| o.name == st.name)
+            {
+                Some(k) => k,
+                None => {
+                    self.errors
+                        .orientation
+                        .push(OrientationScore::new(st.name.clone(), None));
+                    self.errors.orientation.len() - 1
+                }
+            };
+            // A sensor's first magnetometer reading gives its heading a reference.
+            if st.last_clean.mag.iter().all(|v| v.is_finite()) {
+                self.errors.orientation[entry].mag_seen();
+            }
+            while let Some(&(t, gt)) = queue.front() {
+                if t > t_now {
+                    break;
+                }
+                queue.pop_front();
+                let Some(seg) = seg.filter(|s| tr.sensor_started(*s)) else {
+                    continue;
+                };
+                if let Some(est) = tr
+                    .sensor_quat_at(seg, t)
+                    .filter(|q| q.iter().all(|v| v.is_finite()))
+                {
+                    self.errors.orientation[entry].add(est, gt);
+                }
+            }
+        }
+        if self.gt_pending.joints.is_empty() {
+            return;
+        }
+        while let Some((t, _)) = self.gt_pending.joints.front() {
+            if *t > t_now {
+                break;
+            }
+            let Some((t, angles)) = self.gt_pending.joints.pop_front() else {
+                break;
+            };
+            for (name, gt) in angles {
+                let Some((j, component)) = gt_joint_target(spec, &name) else {
+                    continue;
+                };
+                let Some(est) = joint_value_at(tr, j, component, t).filter(|v| v.is_finite())
+                else {
+                    continue;
+                };
+                let entry = match self.errors.joints.iter().position(|o| o.name == name) {
+                    Some(k) => k,
+                    None => {
+                        self.errors.joints.push(JointScore {
+                            name,
+                            samples: 0,
+                            sq_sum_rad2: 0.0,
+                        });
+                        self.errors.joints.len() - 1
+                    }
+                };
+                self.errors.joints[entry].add(est, gt);
+            }
         }
     }
 
@@ -2189,6 +2352,9 @@ impl Session {
                 let st = &mut self.sensors[sensor].stats;
                 st.rejected += 1;
                 st.last_rejection = Some(e.to_string());
+            }
+            if self.gt_pending.any {
+                self.score_ground_truth(sensor);
             }
         }
         if self.cfg.mcap_samples {
@@ -2425,19 +2591,7 @@ impl Session {
                 continue;
             };
             let (j, component) = j;
-            let est = match (tr.joint_angles_at(j, t_us), component) {
-                (Some(JointAngles::Hinge { angle_rad }), None) => angle_rad,
-                (
-                    Some(JointAngles::Spherical {
-                        roll_rad,
-                        pitch_rad,
-                        yaw_rad,
-                    }),
-                    Some(c),
-                ) => [roll_rad, pitch_rad, yaw_rad][usize::from(c)],
-                _ => continue,
-            };
-            if est.is_finite() {
+            if let Some(est) = joint_value_at(tr, j, component, t_us).filter(|v| v.is_finite()) {
                 self.errors.joints[entry].add(est, gt);
             }
         }

@@ -37,9 +37,107 @@ pub enum SourceEvent {
         /// The sample.
         sample: ImuSample,
     },
+    /// Ground truth recorded beside the samples (MCAP files written by `imu-cli simulate`).
+    GroundTruth(GroundTruth),
     /// Nothing arrived within the timeout (live sources only).
     Idle,
 }
+
+/// Ground truth of an MCAP recording, on the samples' timeline (`t_us`: the time of the sample
+/// it belongs to, µs, as the session's samples are timed).
+#[derive(Debug, Clone, PartialEq)]
+pub enum GroundTruth {
+    /// `/orientation/ground_truth/<sensor>`: the true sensor → world orientation
+    /// (`[w, x, y, z]`, Hamilton) of `sensor` at `t_us`.
+    Orientation {
+        /// Sensor name.
+        sensor: String,
+        /// Sample time, µs.
+        t_us: u64,
+        /// Unit quaternion `[w, x, y, z]`.
+        quat_wxyz: [f32; 4],
+        /// Whether the trajectory is in a movement phase (imu-csv's `gt.movement`), if said.
+        movement: Option<bool>,
+    },
+    /// `/joints/ground_truth`: true joint angles at `t_us`, by name, as imu-csv's
+    /// `gt.<name>.angle` columns name them (a hinge, or `<joint>_x`/`_y`/`_z` for a spherical
+    /// joint's roll, pitch and yaw), rad.
+    Joints {
+        /// Sample time, µs.
+        t_us: u64,
+        /// `(name, angle_rad)` per joint.
+        angles_rad: Vec<(String, f32)>,
+        /// As in `Orientation`.
+        movement: Option<bool>,
+    },
+}
+
+/// The [`GroundTruth`] of one message `v` on `topic`, or what is wrong with it. A joint entry
+/// gives its `angle_rad` (a hinge; `null` = no value), or its `roll_rad`, `pitch_rad` and
+/// `yaw_rad` (a spherical joint), which become `<name>_x`, `_y` and `_z` as imu-csv names a
+/// spherical joint's components.
+fn parse_ground_truth(
+    topic: &str,
+    log_time_ns: u64,
+    v: &serde_json::Value,
+) -> std::result::Result<GroundTruth, String> {
+    let t_us = v["t_us"].as_u64().unwrap_or(log_time_ns / 1000);
+    let movement = v["movement"].as_bool();
+    if let Some(sensor) = topic.strip_prefix(TOPIC_GT_ORIENTATION_PREFIX) {
+        let not_quat = || "`quat_wxyz` is not an array of 4 numbers".to_string();
+        let q = v["quat_wxyz"]
+            .as_array()
+            .filter(|a| a.len() == 4)
+            .ok_or_else(not_quat)?;
+        let mut quat_wxyz = [0.0f32; 4];
+        for (dst, x) in quat_wxyz.iter_mut().zip(q) {
+            *dst = x.as_f64().ok_or_else(not_quat)? as f32;
+        }
+        return Ok(GroundTruth::Orientation {
+            sensor: sensor.to_string(),
+            t_us,
+            quat_wxyz,
+            movement,
+        });
+    }
+    let joints = v["joints"]
+        .as_array()
+        .ok_or_else(|| "`joints` is not an array".to_string())?;
+    let mut angles_rad = Vec::with_capacity(joints.len());
+    for (k, j) in joints.iter().enumerate() {
+        let name = j["name"]
+            .as_str()
+            .ok_or_else(|| format!("joint {k} has no `name`"))?;
+        let value = |key: &str| -> std::result::Result<Option<f32>, String> {
+            match &j[key] {
+                serde_json::Value::Null => Ok(None),
+                x => x
+                    .as_f64()
+                    .map(|f| Some(f as f32))
+                    .ok_or_else(|| format!("joint {name}: `{key}` is not a number")),
+            }
+        };
+        if j["kind"].as_str() == Some("spherical") {
+            for (suffix, key) in [("x", "roll_rad"), ("y", "pitch_rad"), ("z", "yaw_rad")] {
+                if let Some(a) = value(key)? {
+                    angles_rad.push((format!("{name}_{suffix}"), a));
+                }
+            }
+        } else if let Some(a) = value("angle_rad")? {
+            angles_rad.push((name.to_string(), a));
+        }
+    }
+    Ok(GroundTruth::Joints {
+        t_us,
+        angles_rad,
+        movement,
+    })
+}
+
+/// Topic prefix of the orientation ground truth in MCAP files.
+pub const TOPIC_GT_ORIENTATION_PREFIX: &str = "/orientation/ground_truth/";
+/// Topic of the joint-angle ground truth in MCAP files.
+pub const TOPIC_GT_JOINTS: &str = "/joints/ground_truth";
 
 /// What a source is, for metadata and messages.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -396,6 +494,23 @@ impl McapSource {
         self.has_raw
     }
 
+    /// A ground-truth message `v` of `topic` (see [`GroundTruth`]). A field that is missing or
+    /// not a number is an error naming the topic and the byte offset.
+    fn ground_truth(
+        &self,
+        topic: &str,
+        log_time_ns: u64,
+        v: &serde_json::Value,
+    ) -> Result<SourceEvent> {
+        parse_ground_truth(topic, log_time_ns, v)
+            .map(SourceEvent::GroundTruth)
+            .map_err(|what| Error::Mcap {
+                path: self.reader.path().to_path_buf(),
+                byte_offset: self.reader.byte_offset(),
+                message: format!("{topic}: {what}"),
+            })
+    }
+
     /// Whether the file was cut short (known once the end was reached).
     pub fn truncated(&self) -> bool {
         self.reader.truncated()
@@ -431,7 +546,14 @@ impl McapSource {
             })?;
             return Ok(Some(SourceEvent::Can(f)));
         }
-        if self.has_raw || ch.schema_name != "imu_chain.ImuSample" || !ch.topic.ends_with("/raw") {
+        let ground_truth = (ch.schema_name == "imu_chain.Orientation"
+            && ch.topic.starts_with(TOPIC_GT_ORIENTATION_PREFIX))
+            || (ch.schema_name == "imu_chain.JointAngles" && ch.topic == TOPIC_GT_JOINTS);
+        if !ground_truth
+            && (self.has_raw
+                || ch.schema_name != "imu_chain.ImuSample"
+                || !ch.topic.ends_with("/raw"))
+        {
             return Ok(None);
         }
         let v: serde_json::Value = serde_json::from_slice(&data).map_err(|e| Error::Mcap {
@@ -439,6 +561,9 @@ impl McapSource {
             byte_offset: self.reader.byte_offset(),
             message: format!("{}: bad JSON: {e}", ch.topic),
         })?;
+        if ground_truth {
+            return self.ground_truth(&ch.topic, log_time_ns, &v).map(Some);
+        }
         let arr = |k: &str| -> [f32; 3] {
             let mut out = [f32::NAN; 3];
             if let Some(a) = v[k].as_array() {
@@ -709,6 +834,35 @@ impl Source for CanSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Joint ground truth: a hinge's angle, a spherical joint's components under imu-csv's
+    /// names, `null` as no value; a non-number is an error naming the joint and the field.
+    #[test]
+    fn joint_ground_truth_reads_hinges_and_spherical_joints() {
+        let v = serde_json::json!({"t_us": 7, "movement": true, "joints": [
+            {"name": "elbow", "kind": "hinge", "angle_rad": 0.5, "flags": 0},
+            {"name": "wrist", "kind": "hinge", "angle_rad": null, "flags": 0},
+            {"name": "shoulder", "kind": "spherical", "roll_rad": 0.1, "pitch_rad": 0.2,
+             "yaw_rad": 0.3, "flags": 0}]});
+        let gt = parse_ground_truth(TOPIC_GT_JOINTS, 0, &v).unwrap();
+        assert_eq!(
+            gt,
+            GroundTruth::Joints {
+                t_us: 7,
+                angles_rad: vec![
+                    ("elbow".into(), 0.5),
+                    ("shoulder_x".into(), 0.1),
+                    ("shoulder_y".into(), 0.2),
+                    ("shoulder_z".into(), 0.3),
+                ],
+                movement: Some(true),
+            }
+        );
+        let bad = serde_json::json!({"t_us": 7, "joints": [
+            {"name": "elbow", "kind": "hinge", "angle_rad": "x", "flags": 0}]});
+        let e = parse_ground_truth(TOPIC_GT_JOINTS, 0, &bad).unwrap_err();
+        assert!(e.contains("elbow") && e.contains("angle_rad"), "{e}");
+    }
 
     /// Every file source reports the bytes of the file it has read against the file's length,
     /// gzip or not, so a progress bar runs from the start to exactly its end.

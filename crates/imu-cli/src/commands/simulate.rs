@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use imu_io::candump::{CanFrame, CandumpWriter};
-use imu_io::mcap_io::{McapOptions, McapSink};
+use imu_io::mcap_io::{JointMsg, McapOptions, McapSink};
 use imu_sim::wire::{MasterFramer, can_frames};
 use imu_sim::{Day, Scenario, SimOptions, SimSample, Simulation};
 
@@ -231,6 +231,28 @@ fn write_mcap(
     settings.insert("frame_period_us".to_string(), period_us.to_string());
     sink.declare_serial(settings)?;
     let mut framer = MasterFramer::new(period_us);
+    // Per joint of the serial chain (joint i joins link i to link i + 1) that the tracker's
+    // chain scores (a hinge of that name, or a component `<joint>_x/_y/_z` of a spherical
+    // joint, as replay maps `gt.*` columns): the sensor on the nearest link beyond it.
+    let scored = |name: &str| {
+        scenario.joints.iter().any(|tj| {
+            tj.name == name
+                || (tj.hinge_axis.is_none()
+                    && name
+                        .rsplit_once('_')
+                        .is_some_and(|(b, a)| b == tj.name && matches!(a, "x" | "y" | "z")))
+        })
+    };
+    let joint_owner: Vec<Option<usize>> = (0..scenario.chain.joints.len())
+        .map(|i| {
+            if !scored(&scenario.chain.joints[i].name) {
+                return None;
+            }
+            (0..scenario.sensors.len())
+                .filter(|&k| scenario.sensors[k].placement.link > i)
+                .min_by_key(|&k| scenario.sensors[k].placement.link)
+        })
+        .collect();
     let mut n = 0;
     for s in sim {
         for f in framer
@@ -242,6 +264,34 @@ fn write_mcap(
         let name = &scenario.sensors[s.sensor].name;
         sink.write_sample(name, false, s.t_master_us * 1000, &s.si)?;
         write_truth(&mut sink, name, &s)?;
+        // Each scored joint's truth at the samples of the first sensor beyond it, the one whose
+        // samples move its angle (every joint at every sample would multiply the file: a
+        // 32-module chain has 31 joints).
+        if joint_owner.contains(&Some(s.sensor)) {
+            let joints: Vec<JointMsg> = scenario
+                .chain
+                .joints
+                .iter()
+                .zip(&s.truth.joint_angles_rad)
+                .zip(&joint_owner)
+                .filter(|(_, owner)| **owner == Some(s.sensor))
+                .map(|((j, a), _)| JointMsg {
+                    name: j.name.clone(),
+                    kind: "hinge",
+                    angle_rad: Some(*a as f32),
+                    roll_rad: None,
+                    pitch_rad: None,
+                    yaw_rad: None,
+                    flags: 0,
+                })
+                .collect();
+            sink.write_ground_truth_joints(
+                s.t_master_us * 1000,
+                s.t_master_us,
+                &joints,
+                s.truth.moving,
+            )?;
+        }
         n += 1;
     }
     if let Some(f) = framer.finish().context("encoding a master frame")? {
@@ -255,12 +305,12 @@ fn write_mcap(
 /// `/orientation/ground_truth/<sensor>`.
 fn write_truth(sink: &mut McapSink, sensor: &str, s: &SimSample) -> Result<()> {
     let q = s.truth.q_world_sensor.map(|v| v as f32);
-    sink.write_orientation(
-        &format!("ground_truth/{sensor}"),
+    sink.write_ground_truth_orientation(
+        sensor,
         s.t_master_us * 1000,
         s.t_master_us,
         q,
-        0,
+        s.truth.moving,
     )?;
     Ok(())
 }
