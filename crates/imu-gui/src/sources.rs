@@ -24,9 +24,10 @@ use imu_core::rest::CalibrationCriteria;
 use imu_core::tracker::JointAngles;
 use imu_io::calibration::{CalibrationFile, SensorCalibration, principal_axis};
 use imu_io::chain_toml::{LoadedChain, parse_chain};
+use imu_io::hinge_first_pass::{HingeNote, NoteLevel, estimate_hinge_axes_first};
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{Session, Tick};
+use imu_io::session::{AxisEstimation, HingeAxisEstimate, Session, Tick};
 use imu_io::setup::ProcessingOptions;
 use imu_io::sim_source::SimSource;
 use imu_io::sources::{Source, SourceEvent};
@@ -162,22 +163,70 @@ struct Opened {
     /// Magnetometers a recording's own motion calibrated (`open_parts`'s `mag_pass`): each
     /// sensor's whole calibration entry with the fit, and a line for the panel.
     mag_calibrated: Vec<(String, SensorCalibration, String)>,
+    /// The hinge axes a recording's own motion gave (`open_parts`'s first pass, or the ones it
+    /// was handed for a re-open); `None` when no pass ran (live sources estimate online).
+    hinge_pass: Option<HingePass>,
+    /// What the hinge pass decided, per hinge.
+    hinge_notes: Vec<HingeNote>,
+}
+
+/// A pass's progress callback that reports to the opening's `progress` as `what`, and stops
+/// the pass when that says stop.
+fn pass_progress<'a>(
+    progress: &'a mut dyn FnMut(Opening) -> bool,
+    what: &'a str,
+) -> impl FnMut(imu_io::session::PassProgress) -> ControlFlow<()> + 'a {
+    move |p| {
+        let go_on = progress(Opening {
+            what: what.to_string(),
+            fraction: p.fraction().map(|f| f as f32),
+            stream_s: p.stream_s,
+        });
+        if go_on {
+            ControlFlow::Continue(())
+        } else {
+            ControlFlow::Break(())
+        }
+    }
+}
+
+/// `text` with its first letter upper case (a note as a sentence of its own).
+fn capitalised(text: &str) -> String {
+    let mut c = text.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect())
+        .unwrap_or_default()
+}
+
+/// What a hinge pass over a recording left in the session configuration, kept so that a
+/// re-open (backward seek) sets the same up without reading the file again.
+#[derive(Debug, Clone)]
+struct HingePass {
+    /// [`imu_io::session::SessionConfig::hinge_axes`] after the pass.
+    axes: std::collections::BTreeMap<String, HingeAxisEstimate>,
+    /// [`imu_io::session::SessionConfig::axis_estimation`] after the pass.
+    axis_estimation: AxisEstimation,
 }
 
 /// Opens the request's source and a session for it, configured as `imu-cli` does
 /// (`imu_io::setup::session_config`): the request's chain and calibration, else those recorded
 /// in the file, and the module hardware of the simulator scenario a recording names. `live`
 /// holds sensor calibrations made in the app so far, which override both calibrations (a
-/// session re-opened by a backward seek keeps them). With `mag_pass`, a recording's
-/// magnetometers that no calibration corrects are first calibrated from its own motion, as
-/// `imu-cli replay` does (`imu_io::mag_self_calibration`), reporting the pass's progress there;
-/// when that says stop, the opening fails with a message saying so.
+/// session re-opened by a backward seek keeps them). With `passes`, a recording first gets the
+/// passes `imu-cli replay` makes over it, reporting their progress there (when that says stop,
+/// the opening fails with a message saying so): the hinge axes its chain leaves open are fitted
+/// to its whole motion (`imu_io::hinge_first_pass`), and its magnetometers that no calibration
+/// corrects are calibrated from it (`imu_io::mag_self_calibration`).
+/// `hinge_pass` is an earlier hinge pass over the same recording (a re-open), used instead of a
+/// new one.
 fn open_parts(
     req: &ConnectRequest,
     live: &CalibrationFile,
-    mag_pass: Option<OpenProgress<'_>>,
+    hinge_pass: Option<&HingePass>,
+    mut passes: Option<OpenProgress<'_>>,
 ) -> Result<Opened, FeedError> {
     let mut mag_calibrated = Vec::new();
+    let mut hinge_notes = Vec::new();
     let label = req.source.label();
     let mut duration_s = None;
     // The simulator's own hardware and chain (a recording's come from its metadata below).
@@ -250,25 +299,32 @@ fn open_parts(
             .extend(live.sensor.iter().map(|(k, v)| (k.clone(), *v)));
         cfg.calibration = Some(cal);
     }
+    // A recording's hinge axes from its whole motion, before the real pass (as `imu-cli
+    // replay` does); a live source's are estimated online, as `imu-cli record` does.
+    let mut found_hinge_pass = hinge_pass.cloned();
+    if let Some(pass) = hinge_pass {
+        cfg.hinge_axes = pass.axes.clone();
+        cfg.axis_estimation = pass.axis_estimation;
+    } else if let (SourceSpec::Replay { path }, Some(progress)) = (&req.source, passes.as_mut()) {
+        let what = format!("estimating the hinge axes of {label}");
+        hinge_notes =
+            estimate_hinge_axes_first(path, &mut cfg, &mut pass_progress(progress, &what))
+                .map_err(|e| fatal("Cannot read the recording", e))?
+                .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
+        found_hinge_pass = Some(HingePass {
+            axes: cfg.hinge_axes.clone(),
+            axis_estimation: cfg.axis_estimation,
+        });
+    }
     // A live source's magnetometers calibrate from the motion so far (as `imu-cli record`
     // does); a recording's from the whole file, by the pass below.
     if let SourceSpec::Replay { path } = &req.source {
-        if let Some(progress) = mag_pass {
+        if let Some(progress) = passes {
             let what = format!("calibrating the magnetometers of {label}");
-            let results = calibrate_magnetometers(path, &mut cfg, &mut |p| {
-                let go_on = progress(Opening {
-                    what: what.clone(),
-                    fraction: p.fraction().map(|f| f as f32),
-                    stream_s: p.stream_s,
-                });
-                if go_on {
-                    ControlFlow::Continue(())
-                } else {
-                    ControlFlow::Break(())
-                }
-            })
-            .map_err(|e| fatal("Cannot read the recording", e))?
-            .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
+            let results =
+                calibrate_magnetometers(path, &mut cfg, &mut pass_progress(progress, &what))
+                    .map_err(|e| fatal("Cannot read the recording", e))?
+                    .ok_or_else(|| FeedError::fatal(format!("Opening {label} was stopped.")))?;
             for r in results.iter().filter(|r| r.fit.is_ok()) {
                 if let Some(entry) = cfg
                     .calibration
@@ -315,6 +371,8 @@ fn open_parts(
         session,
         info,
         mag_calibrated,
+        hinge_pass: found_hinge_pass,
+        hinge_notes,
     })
 }
 
@@ -468,6 +526,10 @@ pub struct ImuIoFeed {
     online_fits_seen: usize,
     /// `bias_lines` changed since the UI was last told.
     active_changed: bool,
+    /// The recording's hinge pass, for a re-open.
+    hinge_pass: Option<HingePass>,
+    /// Warnings not yet handed to the UI (`take_warnings`).
+    pending_warnings: Vec<String>,
 }
 
 impl std::fmt::Debug for ImuIoFeed {
@@ -487,7 +549,23 @@ impl ImuIoFeed {
             session,
             info,
             mag_calibrated,
-        } = open_parts(req, &CalibrationFile::default(), Some(progress))?;
+            hinge_pass,
+            hinge_notes,
+        } = open_parts(req, &CalibrationFile::default(), None, Some(progress))?;
+        // Each hinge the pass looked at gets a line with the calibrations; the ones whose angle
+        // may be wrong or missing are warnings too.
+        let pending_warnings = hinge_notes
+            .iter()
+            .filter(|n| n.level == NoteLevel::Warning)
+            .map(|n| capitalised(&n.text))
+            .collect();
+        let mut bias_lines: std::collections::BTreeMap<String, String> = mag_calibrated
+            .iter()
+            .map(|(name, _, line)| (format!("{name} magnetometer"), line.clone()))
+            .collect();
+        for n in &hinge_notes {
+            bias_lines.insert(format!("hinge {}", n.joint), n.text.clone());
+        }
         let duration_scan = match &req.source {
             SourceSpec::Replay { path } => LengthScan::start(path),
             _ => None,
@@ -524,10 +602,9 @@ impl ImuIoFeed {
             },
             gyro_corrections: std::collections::BTreeMap::new(),
             corrections_pending: false,
-            bias_lines: mag_calibrated
-                .into_iter()
-                .map(|(name, _, line)| (format!("{name} magnetometer"), line))
-                .collect(),
+            bias_lines,
+            hinge_pass,
+            pending_warnings,
         })
     }
 
@@ -779,7 +856,7 @@ impl ImuIoFeed {
 
 impl Feed for ImuIoFeed {
     fn take_warnings(&mut self) -> Vec<String> {
-        let mut out = Vec::new();
+        let mut out = std::mem::take(&mut self.pending_warnings);
         for (name, st) in self.session.sensor_stats() {
             if st.rejected == 0 || self.refusals_reported.contains(&name) {
                 continue;
@@ -976,7 +1053,7 @@ impl Feed for ImuIoFeed {
             // Processing is stateful (orientations integrate): start over and run up to t_s.
             let Opened {
                 source, session, ..
-            } = open_parts(&self.req, &self.live_cal, None)?;
+            } = open_parts(&self.req, &self.live_cal, self.hinge_pass.as_ref(), None)?;
             self.corrections_pending = !self.gyro_corrections.is_empty();
             self.source = source;
             self.session = session;
@@ -1338,7 +1415,7 @@ mod tests {
                 mut source,
                 mut session,
                 ..
-            } = open_parts(&req, &CalibrationFile::default(), None).unwrap();
+            } = open_parts(&req, &CalibrationFile::default(), None, None).unwrap();
             while session.tracker().is_none() {
                 let ev = source
                     .next_event(Duration::ZERO)

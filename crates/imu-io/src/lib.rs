@@ -5,6 +5,7 @@ pub mod candump;
 pub mod chain_toml;
 pub mod error;
 pub mod estimates;
+pub mod hinge_first_pass;
 pub mod imu_csv;
 pub mod mag_self_calibration;
 pub mod mcap_io;

@@ -19,7 +19,7 @@ use imu_core::pipeline::Calibration;
 
 use crate::calibration::{CalibrationFile, SensorCalibration};
 use crate::error::Result;
-use crate::session::{AxisEstimation, PassProgress, Session, SessionConfig};
+use crate::session::{PassProgress, Session, SessionConfig};
 use crate::sources::open_file;
 
 /// What the pass did for one sensor with magnetometer readings.
@@ -111,13 +111,7 @@ pub fn calibrate_magnetometers(
     if !may_have_mag {
         return Ok(Some(Vec::new()));
     }
-    let mut first = cfg.clone();
-    first.axis_estimation = AxisEstimation::CollectOnly;
-    first.collect_ticks = false;
-    first.mcap_samples = false;
-    first.collect_mag = true;
-    first.mag_online = None;
-    let mut session = Session::new(first, source.info(), source.csv_layout())?;
+    let mut session = Session::new(cfg.first_pass(true), source.info(), source.csv_layout())?;
     if !session.feed_all(source.as_mut(), progress)? {
         return Ok(None);
     }

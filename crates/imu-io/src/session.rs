@@ -317,6 +317,23 @@ impl<T> Thinned<T> {
     }
 }
 
+impl SessionConfig {
+    /// This configuration for a pass that reads a whole recording ahead of its processing
+    /// ([`crate::hinge_first_pass`], [`crate::mag_self_calibration`]): the pipelines only, in
+    /// [`AxisEstimation::CollectOnly`] (no tracker, no rows, hinge rate pairs collected), no
+    /// ticks, no MCAP samples, no live magnetometer calibration; magnetometer readings
+    /// collected when `collect_mag`.
+    pub fn first_pass(&self, collect_mag: bool) -> Self {
+        let mut first = self.clone();
+        first.axis_estimation = AxisEstimation::CollectOnly;
+        first.collect_ticks = false;
+        first.mcap_samples = false;
+        first.collect_mag = collect_mag;
+        first.mag_online = None;
+        first
+    }
+}
+
 impl Default for SessionConfig {
     fn default() -> Self {
         Self {

@@ -22,12 +22,12 @@ use imu_core::chain::Kind;
 use imu_core::pipeline::Calibration;
 use imu_core::rest::{CalibrationCriteria, StaticCalibrator};
 use imu_io::calibration::{CalibrationFile, JointCalibration, SensorCalibration, principal_axis};
+use imu_io::hinge_first_pass::{HingeFit, hinge_axes_over_file};
 use imu_io::session::{Session, SessionConfig};
 use imu_io::sources::open_file;
 use nalgebra::Vector3;
 
 use crate::cli::{CalibrateArgs, MagFitArg};
-use crate::commands::replay::{HingeFit, hinge_axes_over_file};
 use crate::common::{mag_refusal_hint, session_config};
 
 /// Parses `START:END` (seconds).
@@ -450,9 +450,10 @@ fn hinge_axes_from_motion(
     if !axis_less {
         return Ok(());
     }
-    let Some(estimates) = hinge_axes_over_file(&a.input, &cfg, &mut |_| {})? else {
-        return Ok(());
-    };
+    // (The pass cannot be stopped here: `None` does not happen.)
+    let estimates =
+        hinge_axes_over_file(&a.input, &cfg, &mut |_| std::ops::ControlFlow::Continue(()))?
+            .unwrap_or_default();
     for HingeFit {
         name,
         child_axis_known,

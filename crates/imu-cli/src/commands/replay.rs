@@ -7,12 +7,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Result, bail};
-use imu_core::calib::hinge::HingeVerdict;
+use imu_io::hinge_first_pass::{NoteLevel, estimate_hinge_axes_first};
 use imu_io::mag_self_calibration::calibrate_magnetometers;
 use imu_io::mcap_io::{McapOptions, McapSink};
-use imu_io::session::{
-    AxisEstimation, ErrorTable, HingeAxisEstimate, MagOnline, PassProgress, Session, SessionConfig,
-};
+use imu_io::session::{ErrorTable, MagOnline, PassProgress, Session, SessionConfig};
 use imu_io::sources::{Source, open_file};
 
 use crate::cli::{MagSelfCalibration, ReplayArgs};
@@ -173,140 +171,25 @@ pub fn print_error_table(out: &mut dyn Write, t: &ErrorTable) -> std::io::Result
     Ok(())
 }
 
-/// Hinges the chain gives no `axis`: a first pass over the file (the same session pipeline,
-/// [`AxisEstimation::CollectOnly`]: clean gyro and acc pairs, no tracker) estimates the axes
-/// with `imu_core::calib::hinge`; they are then preset in `cfg` for the real pass, which sets
-/// them on the tracker before the first sample. A verdict other than `Reliable` is used
-/// anyway, with a warning. Hinges whose child axis alone is known (declared, or a calibration
-/// file without `axis_parent`) get the fit's parent side with the known child axis, only with a
-/// `Reliable` verdict and a fitted child axis within [`MAX_KNOWN_CHILD_DEVIATION_DEG`] of the
-/// known one (else the tracker derives it from the start relation, as before). Prints the axes and the quality figures to stderr (unless `quiet`;
-/// warnings always).
+/// The hinge-axis pass ([`imu_io::hinge_first_pass`]: axes of hinges the chain leaves without
+/// one, parent sides of axes given on the child side only, fitted to the whole file and preset
+/// in `cfg` for the real pass) with its progress bar; what it decided is printed per hinge
+/// (warnings always, the rest unless quiet).
 fn estimate_axes_first(a: &ReplayArgs, cfg: &mut SessionConfig, quiet: bool) -> Result<()> {
     let bar = PassBar::new("hinge axes", quiet);
-    let estimates = hinge_axes_over_file(&a.input, cfg, &mut |p| bar.show(p));
+    let notes = estimate_hinge_axes_first(&a.input, cfg, &mut |p| {
+        bar.show(p);
+        std::ops::ControlFlow::Continue(())
+    });
     bar.finish();
-    let Some(estimates) = estimates? else {
-        return Ok(());
-    };
-    for HingeFit {
-        name,
-        child_axis_known,
-        fit: r,
-    } in estimates
-    {
-        // A hinge with a known child axis had only its parent side fitted: used when reliable,
-        // else that side follows from the start relation, as without the first pass.
-        match r {
-            Ok(est) if est.fit_axis_child.is_some() => {
-                let deviation_deg = est.known_child_deviation_deg().unwrap_or(0.0);
-                if deviation_deg > MAX_KNOWN_CHILD_DEVIATION_DEG {
-                    if !quiet {
-                        eprintln!(
-                            "hinge {name}: the motion's fit does not confirm the given axis (its child axis is {deviation_deg:.1} deg from it, more than {MAX_KNOWN_CHILD_DEVIATION_DEG} deg), so its parent side is not used; it follows from the start relation: {}",
-                            est.describe()
-                        );
-                    }
-                } else if est.fit.verdict == HingeVerdict::Reliable {
-                    if !quiet {
-                        eprintln!(
-                            "hinge {name}: parent side of the given axis estimated from the motion: {}",
-                            est.describe()
-                        );
-                    }
-                    cfg.hinge_axes.insert(name, est);
-                } else if !quiet {
-                    eprintln!(
-                        "hinge {name}: the motion does not determine the parent side of the given axis ({:?}); it follows from the start relation: {}",
-                        est.fit.verdict,
-                        est.describe()
-                    );
-                }
-            }
-            Ok(est) => {
-                if est.fit.verdict == HingeVerdict::Reliable {
-                    if !quiet {
-                        eprintln!("hinge {name}: estimated {}", est.describe());
-                    }
-                } else {
-                    eprintln!(
-                        "warning: hinge {name}: the estimated axis is NOT reliable ({:?}) but is used; its angle may be wrong (declare `axis` in the chain file, or record more varied motion): {}",
-                        est.fit.verdict,
-                        est.describe()
-                    );
-                }
-                cfg.hinge_axes.insert(name, est);
-            }
-            Err(e) if child_axis_known => {
-                if !quiet {
-                    eprintln!(
-                        "hinge {name}: no parent side of the given axis could be estimated ({e}); it follows from the start relation"
-                    );
-                }
-            }
-            Err(e) => eprintln!(
-                "warning: hinge {name}: no axis could be estimated ({e}); its angle stays NaN"
-            ),
+    for note in notes?.unwrap_or_default() {
+        match note.level {
+            NoteLevel::Warning => eprintln!("warning: {}", note.text),
+            NoteLevel::Info if !quiet => eprintln!("{}", note.text),
+            NoteLevel::Info => {}
         }
     }
-    // Everything estimable was estimated from the whole file.
-    cfg.axis_estimation = AxisEstimation::Off;
     Ok(())
-}
-
-/// Largest angle (degrees) between a hinge's given child axis and the child axis of the fit
-/// whose parent side replay would use with it. Beyond it the fit is not of the hinge as given
-/// (a mount or a declaration that far off, or a fit of too little motion: the simulated arm's
-/// 2 s start rest gave a `Reliable` elbow fit 31° off its axis), and the pair would make
-/// no sense. The simulated chains' 2°-misaligned modules put the fits 0.2–2° off.
-const MAX_KNOWN_CHILD_DEVIATION_DEG: f32 = 10.0;
-
-/// One hinge's fit from the first pass (or why there is none).
-pub struct HingeFit {
-    /// The joint.
-    pub name: String,
-    /// Whether its child axis was known before the pass (declared in the chain, or from the
-    /// calibration file): only its parent side was fitted.
-    pub child_axis_known: bool,
-    /// The fit.
-    pub fit: std::result::Result<HingeAxisEstimate, String>,
-}
-
-/// Hinge-axis fits over the whole of `input` for the hinges `cfg`'s chain gives no axis, and
-/// parent-side fits for those whose child axis alone is known
-/// ([`HingeAxisEstimate::fit_axis_child`] is `Some`): one pass of the session
-/// pipeline in [`AxisEstimation::CollectOnly`] (clean gyro and acc pairs, no tracker, no rows),
-/// then `imu_core::calib::hinge` per hinge. `None` when axis estimation is off or every hinge
-/// has both sides of its axis. `progress` is told how far the pass has got.
-pub fn hinge_axes_over_file(
-    input: &Path,
-    cfg: &SessionConfig,
-    progress: &mut dyn FnMut(PassProgress),
-) -> Result<Option<Vec<HingeFit>>> {
-    if cfg.axis_estimation == AxisEstimation::Off {
-        return Ok(None);
-    }
-    let mut source = open_file(input)?;
-    let mut first = cfg.clone();
-    first.axis_estimation = AxisEstimation::CollectOnly;
-    first.collect_ticks = false;
-    let mut session = Session::new(first, source.info(), source.csv_layout())?;
-    let child_only = session.hinges_without_parent_axis();
-    if session.hinges_without_axis().is_empty() && child_only.is_empty() {
-        return Ok(None);
-    }
-    drive(source.as_mut(), &mut session, progress)?;
-    Ok(Some(
-        session
-            .estimate_hinge_axes()
-            .into_iter()
-            .map(|(name, fit)| HingeFit {
-                child_axis_known: child_only.contains(&name),
-                name,
-                fit,
-            })
-            .collect(),
-    ))
 }
 
 /// Entry point.
