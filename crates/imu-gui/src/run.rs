@@ -159,10 +159,25 @@ impl eframe::App for Window {
 }
 
 /// Why a `--quit` / `--screenshot` run failed although the window worked: the source the
-/// options named could not be opened, or closed with an error.
+/// options named could not be opened, closed with an error, or was not connected yet when the
+/// run ended (still in its first pass over a recording, say).
 fn smoke_failure(args: &Args, app: &GuiApp) -> Option<anyhow::Error> {
-    args.request()?;
-    app.source_error.as_ref().map(|why| anyhow!("{why}"))
+    let req = args.request()?;
+    if let Some(why) = &app.source_error {
+        return Some(anyhow!("{why}"));
+    }
+    if app.connected.is_some() {
+        return None;
+    }
+    let doing = app
+        .opening
+        .as_ref()
+        .map_or(String::new(), |o| format!(" (still {})", o.what));
+    Some(anyhow!(
+        "{} was not connected yet when the run ended after {} s{doing}; give --after-s more time",
+        req.source.label(),
+        args.after_s
+    ))
 }
 
 /// Writes an RGBA image as PNG.
@@ -198,5 +213,33 @@ impl GuiApp {
     /// Stops the worker: a running recording is finished and closed first.
     pub fn shutdown(&mut self) {
         self.send(Command::Shutdown);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    /// A run that ends before its source is connected is a failure, named; without a source
+    /// to open there is nothing to fail.
+    #[test]
+    fn a_source_not_connected_by_the_end_fails_the_run() {
+        let args = Args::try_parse_from(["imu-gui", "--replay", "x.mcap", "--quit"]).unwrap();
+        let mut app = GuiApp::default();
+        app.opening = Some(crate::backend::Opening {
+            what: "estimating the hinge axes of recording x.mcap".into(),
+            fraction: Some(0.5),
+            stream_s: 3.0,
+        });
+        let e = smoke_failure(&args, &app).expect("a failure").to_string();
+        assert!(
+            e.contains("x.mcap was not connected yet")
+                && e.contains("still estimating the hinge axes")
+                && e.contains("--after-s"),
+            "{e}"
+        );
+        let none = Args::try_parse_from(["imu-gui", "--quit"]).unwrap();
+        assert!(smoke_failure(&none, &app).is_none());
     }
 }
