@@ -8,7 +8,8 @@
 //!
 //! with `j₁` the axis in the parent sensor's frame and `j₂` in the child sensor's frame.
 //! [`estimate_hinge_axes`] minimises `Σ e_k²` by Gauss–Newton with step halving, over a
-//! caller-provided slice of rate pairs (several passes, no heap). Each unit axis is updated in
+//! caller-provided slice of rate pairs (several passes; with the `alloc` feature the usable pairs are
+//! prepared once on the heap, without it each pass filters the slice again). Each unit axis is updated in
 //! its own tangent plane (`j ← normalize(j + a·u + b·v)`, `u, v ⊥ j`), so there is no
 //! coordinate singularity (spherical coordinates have one at the poles); nine axis-aligned
 //! starts are tried and the best is refined.
@@ -218,7 +219,7 @@ fn tangent_basis(j: &Vector3<f32>) -> (Vector3<f32>, Vector3<f32>) {
 /// What the fit needs besides the pairs: the rate gate and the gravity term's weight and gate.
 #[derive(Debug, Clone, Copy)]
 struct Problem<'a> {
-    pairs: &'a [GyroPair],
+    items: Items<'a>,
     min_rate: f32,
     /// `gravity_weight × RMS rate` (rad/s); 0 = no gravity term.
     gravity_w: f32,
@@ -231,6 +232,15 @@ type Usable = (
     Vector3<f32>,
     Option<(Vector3<f32>, Vector3<f32>)>,
 );
+
+/// The pairs a [`Problem`] iterates over: the caller's, filtered at every pass, or (with a heap)
+/// the usable ones prepared once. Both give the same values in the same order, so the same fit.
+#[derive(Debug, Clone, Copy)]
+enum Items<'a> {
+    Raw(&'a [GyroPair]),
+    #[cfg(any(test, feature = "alloc"))]
+    Ready(&'a [Usable]),
+}
 
 impl Problem<'_> {
     fn usable(&self, p: &GyroPair) -> Option<Usable> {
@@ -258,9 +268,21 @@ impl Problem<'_> {
         Some((w1, w2, g))
     }
 
-    /// The pairs the fit uses.
-    fn iter(&self) -> impl Iterator<Item = Usable> + '_ {
-        self.pairs.iter().filter_map(|p| self.usable(p))
+    /// Calls `f` with each pair the fit uses, in order. (One loop per kind of [`Items`], so
+    /// the prepared pairs' loop has no filtering in it.)
+    #[inline]
+    fn for_each(&self, mut f: impl FnMut(&Usable)) {
+        match self.items {
+            Items::Raw(pairs) => {
+                for p in pairs {
+                    if let Some(u) = self.usable(p) {
+                        f(&u);
+                    }
+                }
+            }
+            #[cfg(any(test, feature = "alloc"))]
+            Items::Ready(ready) => ready.iter().for_each(f),
+        }
     }
 
     /// Total cost and its gyro part.
@@ -277,14 +299,14 @@ impl Problem<'_> {
 
     fn cost(&self, j1: &Vector3<f32>, j2: &Vector3<f32>) -> (f32, f32) {
         let (mut all, mut gyro) = (0.0, 0.0);
-        for (w1, w2, g) in self.iter() {
+        self.for_each(|(w1, w2, g)| {
             let e = w1.cross(j1).norm() - w2.cross(j2).norm();
             gyro += e * e;
             if let Some((g1, g2)) = g {
-                let f = self.gravity_residual(j1, j2, &g1, &g2);
+                let f = self.gravity_residual(j1, j2, g1, g2);
                 all += f * f;
             }
-        }
+        });
         (all + gyro, gyro)
     }
 
@@ -297,28 +319,47 @@ impl Problem<'_> {
             n: 0,
             rows: 0,
         };
+        // `JᵀJ` is symmetric: its upper triangle is summed (row-major, 10 entries) and mirrored
+        // at the end, the same sums as the full outer products (`a·b = b·a` exactly).
+        let mut upper = [0.0f32; 10];
         let mut add = |e: f32, jac: Vector4<f32>| {
-            ne.h += jac * jac.transpose();
+            let mut k = 0;
+            for r in 0..4 {
+                for c in r..4 {
+                    upper[k] += jac[r] * jac[c];
+                    k += 1;
+                }
+            }
             ne.g += jac * e;
             ne.cost += e * e;
             ne.rows += 1;
         };
-        for (w1, w2, g) in self.iter() {
-            let (e, jac) = residual(&w1, &w2, j1, j2, &b1, &b2);
+        let mut n = 0;
+        self.for_each(|(w1, w2, g)| {
+            let (e, jac) = residual(w1, w2, j1, j2, &b1, &b2);
             add(e, jac);
             if let Some((g1, g2)) = g {
                 let k = self.gravity_w;
                 add(
-                    self.gravity_residual(j1, j2, &g1, &g2),
+                    self.gravity_residual(j1, j2, g1, g2),
                     Vector4::new(
-                        k * b1.0.dot(&g1),
-                        k * b1.1.dot(&g1),
-                        -k * b2.0.dot(&g2),
-                        -k * b2.1.dot(&g2),
+                        k * b1.0.dot(g1),
+                        k * b1.1.dot(g1),
+                        -k * b2.0.dot(g2),
+                        -k * b2.1.dot(g2),
                     ),
                 );
             }
-            ne.n += 1;
+            n += 1;
+        });
+        ne.n = n;
+        let mut k = 0;
+        for r in 0..4 {
+            for c in r..4 {
+                ne.h[(r, c)] = upper[k];
+                ne.h[(c, r)] = upper[k];
+                k += 1;
+            }
         }
         ne
     }
@@ -414,17 +455,28 @@ pub fn estimate_hinge_axes(
     pairs: &[GyroPair],
     params: &HingeParams,
 ) -> Result<HingeAxisFit, CalibError> {
+    fit_hinge(pairs, params, cfg!(any(test, feature = "alloc")))
+}
+
+/// [`estimate_hinge_axes`]; `prepare`: collect the usable pairs once (needs a heap; ignored
+/// without one), else filter the slice at every pass. The result is the same.
+#[cfg_attr(not(any(test, feature = "alloc")), allow(unused_variables))]
+fn fit_hinge(
+    pairs: &[GyroPair],
+    params: &HingeParams,
+    prepare: bool,
+) -> Result<HingeAxisFit, CalibError> {
     let mut pb = Problem {
-        pairs,
+        items: Items::Raw(pairs),
         min_rate: params.min_rate_rad_s,
         gravity_w: 0.0,
         gravity_tolerance: params.gravity_tolerance,
     };
     let (mut used, mut rate_sq) = (0usize, 0.0f32);
-    for (w1, w2, _) in pb.iter() {
+    pb.for_each(|(w1, w2, _)| {
         used += 1;
         rate_sq += 0.5 * (w1.norm_squared() + w2.norm_squared());
-    }
+    });
     if used < params.min_samples.max(5) {
         return Err(CalibError::TooFewSamples {
             got: used,
@@ -435,7 +487,27 @@ pub fn estimate_hinge_axes(
     if params.gravity_weight > 0.0 {
         pb.gravity_w = params.gravity_weight * rms_rate;
     }
-    let with_gravity = pb.gravity_w > 0.0 && pb.iter().any(|(_, _, g)| g.is_some());
+    // With a heap, the usable pairs (and their unit specific forces) once, instead of at each
+    // of the hundreds of passes below: the same values in the same order.
+    #[cfg(any(test, feature = "alloc"))]
+    let ready: alloc::vec::Vec<Usable> = if prepare {
+        pairs.iter().filter_map(|p| pb.usable(p)).collect()
+    } else {
+        alloc::vec::Vec::new()
+    };
+    #[cfg(any(test, feature = "alloc"))]
+    let pb = if prepare {
+        Problem {
+            items: Items::Ready(&ready),
+            ..pb
+        }
+    } else {
+        pb
+    };
+    let mut with_gravity = false;
+    if pb.gravity_w > 0.0 {
+        pb.for_each(|(_, _, g)| with_gravity |= g.is_some());
+    }
     let axes = [Vector3::x(), Vector3::y(), Vector3::z()];
     // The gravity term tells the relative sign of j2: try both.
     let signs: &[f32] = if with_gravity { &[1.0, -1.0] } else { &[1.0] };
@@ -467,12 +539,12 @@ pub fn estimate_hinge_axes(
     let n = ne.n.max(1);
     let rms_residual = libm::sqrtf(pb.cost(&j1, &j2).1 / n as f32);
     let mut corr = [0.0f32; 3];
-    for (w1, w2, _) in pb.iter() {
+    pb.for_each(|(w1, w2, _)| {
         let (x, y) = (w1.dot(&j1), w2.dot(&j2));
         corr[0] += x * y;
         corr[1] += x * x;
         corr[2] += y * y;
-    }
+    });
     let eig = ne.h.try_symmetric_eigen(f32::EPSILON, 200);
     let excitation_ratio = match eig {
         Some(e) => {
@@ -524,10 +596,10 @@ pub fn estimate_hinge_axes(
         gravity_sign_correlation = -gravity_sign_correlation;
     }
     let mut joint_sq = 0.0f32;
-    for (w1, w2, _) in pb.iter() {
+    pb.for_each(|(w1, w2, _)| {
         let r = w2.dot(&j2) - w1.dot(&j1);
         joint_sq += r * r;
-    }
+    });
     let rms_joint_rate = libm::sqrtf(joint_sq / n as f32);
     let verdict = if rms_residual > params.max_relative_residual * rms_rate {
         HingeVerdict::PoorFit
@@ -556,4 +628,71 @@ pub fn estimate_hinge_axes(
         iterations,
         verdict,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Pairs of a hinge about the parent's z with the child sensor at a fixed rotation, with
+    /// the cases the filter drops mixed in: non-finite rates, rates below the gate, specific
+    /// forces off 1 g (no gravity term) and missing ones.
+    fn mixed_pairs() -> alloc::vec::Vec<GyroPair> {
+        let mount = UnitQuaternion::from_euler_angles(0.4, -0.2, 0.9);
+        let axis = Vector3::z_axis();
+        (0..3000)
+            .map(|k| {
+                let t = k as f32 * 0.01;
+                let w1 = Vector3::new(
+                    0.6 * (0.7 * t).sin(),
+                    0.5 * (1.1 * t).cos(),
+                    0.3 * (0.4 * t).sin(),
+                );
+                let (theta, theta_dot) = (0.9 * (1.3 * t).sin(), 0.9 * 1.3 * (1.3 * t).cos());
+                let r = UnitQuaternion::from_axis_angle(&axis, theta) * mount;
+                let w2 = r.inverse() * (w1 + axis.into_inner() * theta_dot);
+                let a1 = UnitQuaternion::from_euler_angles(0.3 * (0.5 * t).sin(), 0.2, 0.0)
+                    .inverse()
+                    * Vector3::new(0.0, 0.0, STANDARD_GRAVITY_M_S2);
+                let a2 = r.inverse() * a1;
+                let mut p = GyroPair::rates(w1.into(), w2.into()).with_acc(a1.into(), a2.into());
+                match k % 11 {
+                    0 => p.child_rad_s[1] = f32::NAN,
+                    1 => {
+                        p.parent_rad_s = [0.01, 0.0, 0.0];
+                        p.child_rad_s = [0.0, 0.02, 0.0];
+                    }
+                    2 => p.parent_acc_m_s2 = [0.0, 0.0, 1.5 * STANDARD_GRAVITY_M_S2],
+                    3 => p.child_acc_m_s2 = [f32::NAN; 3],
+                    _ => {}
+                }
+                p
+            })
+            .collect()
+    }
+
+    /// The fit over the usable pairs prepared once (what builds with a heap run) is the fit
+    /// that filters the slice at every pass (builds without one), to the bit.
+    #[test]
+    fn prepared_pairs_give_the_same_fit_as_the_filtered_slice() {
+        let pairs = mixed_pairs();
+        let params = HingeParams::default();
+        let prepared = fit_hinge(&pairs, &params, true).expect("fit");
+        let filtered = fit_hinge(&pairs, &params, false).expect("fit");
+        assert_eq!(prepared, filtered);
+        assert_eq!(prepared.verdict, HingeVerdict::Reliable, "{prepared:?}");
+        let off = Vector3::from(prepared.axis_parent)
+            .angle(&Vector3::z())
+            .to_degrees();
+        assert!(off < 0.5, "axis {off}° off: {prepared:?}");
+        // Without the gravity term the two paths agree too.
+        let rates_only = HingeParams {
+            gravity_weight: 0.0,
+            ..params
+        };
+        assert_eq!(
+            fit_hinge(&pairs, &rates_only, true).expect("fit"),
+            fit_hinge(&pairs, &rates_only, false).expect("fit")
+        );
+    }
 }
