@@ -2270,7 +2270,7 @@ impl Tracker {
         if let Some(row) = self.sensor_row_current_root(i, t_us) {
             return Some(row);
         }
-        self.sensor_row_at_general(i, t_us)
+        self.sensor_row_at_general(i, t_us, None)
     }
 
     /// [`sensor_row_at`](Self::sensor_row_at) for a started root `i` with the identity mount
@@ -2297,8 +2297,43 @@ impl Tracker {
         })
     }
 
-    /// [`sensor_row_at`](Self::sensor_row_at), every case.
-    fn sensor_row_at_general(&self, i: usize, t_us: u64) -> Option<SensorRow> {
+    /// [`sensor_row_at`](Self::sensor_row_at) of every sensor `i` in order, handed to
+    /// `f(i, row)`: the row writer's question for a whole row. On a chain with joints the
+    /// segments' orientations at `t_us` are composed once, down the chain (O(n)), instead of
+    /// from the root for each sensor (O(n·depth)); the rows are the same.
+    pub fn sensor_rows_at(&self, t_us: u64, mut f: impl FnMut(usize, SensorRow)) {
+        let n = self.sensor_count();
+        if self.chain.joint_count() == 0 {
+            for i in 0..n {
+                if let Some(row) = self.sensor_row_at(i, t_us) {
+                    f(i, row);
+                }
+            }
+            return;
+        }
+        let mut abs = None;
+        for i in 0..n {
+            let row = match self.sensor_row_current_root(i, t_us) {
+                Some(row) => Some(row),
+                None => {
+                    let abs = abs.get_or_insert_with(|| self.all_rotations_at(Some(t_us)).0);
+                    self.sensor_row_at_general(i, t_us, Some(&abs[..]))
+                }
+            };
+            if let Some(row) = row {
+                f(i, row);
+            }
+        }
+    }
+
+    /// [`sensor_row_at`](Self::sensor_row_at), every case; `abs`: the segments' orientations
+    /// at `t_us` when the caller has them (`all_rotations_at`), else composed here.
+    fn sensor_row_at_general(
+        &self,
+        i: usize,
+        t_us: u64,
+        abs: Option<&[UnitQuaternion<f32>]>,
+    ) -> Option<SensorRow> {
         if i >= self.sensor_count() {
             return None;
         }
@@ -2317,6 +2352,11 @@ impl Tracker {
         let current = s.last_t_us.is_some_and(|l| l >= t_us);
         let quat = if current && self.chain.is_root(i) {
             self.sensor_quat(i)
+        } else if let Some(abs) = abs {
+            // `sensor_quat_at`'s composition, taken from the table.
+            self.chain
+                .segment(i)
+                .map(|seg| to_array(&(abs[i] * seg.mount)))
         } else {
             self.sensor_quat_at(i, t_us)
         };

@@ -477,6 +477,77 @@ fn outputs_carried_to_a_later_time_match_the_motion_there() {
     );
 }
 
+/// The whole-row view (`sensor_rows_at`: the chain composed once, down from the root) is every
+/// sensor's own row (`sensor_row_at`: composed from the root for each) to the bit: a 5-link
+/// hinge chain (default methods) with mounted sensors on their own clocks, the last one
+/// starting late, rows asked at each sample's time, between samples and after a sensor's
+/// carry limit.
+#[test]
+fn a_whole_row_is_each_sensors_row() {
+    const N: usize = 5;
+    let names: Vec<(String, String, String)> = (0..N)
+        .map(|i| (format!("seg{i}"), format!("s{i}"), format!("j{i}")))
+        .collect();
+    let mounts: Vec<UnitQuaternion<f64>> = (0..N)
+        .map(|i| UnitQuaternion::from_euler_angles(0.3 * i as f64, -0.2, 0.1 * i as f64))
+        .collect();
+    let axes = [Vector3::y(), Vector3::z(), Vector3::x(), Vector3::y()];
+    let mut b = ChainBuilder::new();
+    for (i, (seg, sensor, _)) in names.iter().enumerate() {
+        let q = mounts[i];
+        let q = [q.w as f32, q.i as f32, q.j as f32, q.k as f32];
+        b.add_segment(&SegmentDef::new(seg, sensor).mount(q)).unwrap();
+    }
+    for i in 1..N {
+        let a = axes[i - 1];
+        let axis = Some([a.x as f32, a.y as f32, a.z as f32]);
+        b.add_joint(&JointDef::new(
+            &names[i].2,
+            &names[i - 1].0,
+            &names[i].0,
+            JointKind::Hinge { axis },
+        ))
+        .unwrap();
+    }
+    let chain = b.build().unwrap();
+    let mut rng = Rng(7);
+    let m = Motion {
+        root: knee_motion(&mut rng).root,
+        joints: (0..N - 1)
+            .map(|k| Traj::Hinge {
+                axis: axes[k],
+                angle: Sine::new(0.0, 0.5, 0.3 + 0.1 * k as f64, 0.0),
+            })
+            .collect(),
+    };
+    let mut tr = Tracker::new(&chain, &TrackerConfig::default()).unwrap();
+    let mut compared = 0;
+    for k in 0..400u64 {
+        for i in 0..N {
+            if i == N - 1 && k < 150 {
+                continue;
+            }
+            let t = k * 10_000 + i as u64 * 1_700;
+            tr.update(i, &samples(&m, &mounts, t)[i]).unwrap();
+            for t_row in [t, t + 1_000, t + 9_000, t + 40_000] {
+                let mut rows = Vec::new();
+                tr.sensor_rows_at(t_row, |s, row| rows.push((s, row)));
+                assert_eq!(rows.len(), N, "at {t_row}");
+                for (s, row) in rows {
+                    let own = tr.sensor_row_at(s, t_row).unwrap();
+                    let bits = |q: [f32; 4]| q.map(f32::to_bits);
+                    assert_eq!(bits(row.quat), bits(own.quat), "sensor {s} at {t_row}");
+                    assert_eq!(bits(row.quat_6d), bits(own.quat_6d), "sensor {s} at {t_row}");
+                    assert_eq!(row.flags, own.flags, "sensor {s} at {t_row}");
+                    compared += usize::from(row.quat[0].is_finite());
+                }
+            }
+        }
+    }
+    // (Rows with every sensor started and tracked were compared, not only NaN ones.)
+    assert!(compared > 5_000, "{compared} finite rows");
+}
+
 fn async_run(off: u64, per: u64) -> f64 {
     // Parent at 100 Hz, child at 137 Hz, offset clocks: the parent's rate is interpolated to
     // the child's sample times.
