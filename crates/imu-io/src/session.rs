@@ -1903,11 +1903,31 @@ impl Session {
         &self,
     ) -> Vec<(String, std::result::Result<HingeAxisEstimate, String>)> {
         let t_s = self.elapsed_s();
-        self.axis_collectors
-            .iter()
-            .filter(|c| !c.done)
-            .map(|c| (c.name.clone(), c.estimate(&self.chain.spec, t_s)))
-            .collect()
+        let todo: Vec<&AxisCollector> = self.axis_collectors.iter().filter(|c| !c.done).collect();
+        let spec = &self.chain.spec;
+        let fit = |c: &AxisCollector| (c.name.clone(), c.estimate(spec, t_s));
+        // Each fit is independent (up to 12 000 pairs, tens of ms): on several cores, the
+        // hinges are shared among threads, each result in the hinges' order.
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(todo.len());
+        if threads <= 1 {
+            return todo.into_iter().map(fit).collect();
+        }
+        let per_thread = todo.len().div_ceil(threads);
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = todo
+                .chunks(per_thread)
+                .map(|chunk| scope.spawn(move || chunk.iter().map(|c| fit(c)).collect::<Vec<_>>()))
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| match h.join() {
+                    Ok(fits) => fits,
+                    Err(panic) => std::panic::resume_unwind(panic),
+                })
+                .collect()
+        })
     }
 
     /// Names of the chain's hinges whose child axis is known (declared or calibrated) but whose
