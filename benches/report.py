@@ -61,7 +61,8 @@ def criterion_table(res):
     for full_id, r in sorted(res.items()):
         groups.setdefault(r["group"], []).append((full_id, r))
     order = ["proto/", "core/pipeline", "core/filter", "core/orientation6d", "core/orientation9d",
-             "core/joint", "core/chain_step", "core/mag_fit", "io/replay", "io/mcap_write"]
+             "core/joint", "core/chain_step", "core/mag_fit", "core/hinge_fit", "io/replay",
+             "io/mcap_write"]
 
     def rank(g):
         return next((i for i, p in enumerate(order) if g.startswith(p)), len(order)), g

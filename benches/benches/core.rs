@@ -4,6 +4,8 @@
 //!   rest detector).
 //! - `core/orientation6d/*`, `core/orientation9d/*`: H4's filter vs vqf-rs 0.3 (f64, its
 //!   default), uf-ahrs 0.2 VQF (f32) and ahrs 0.8 Madgwick (f32), ns per update.
+//! - `core/hinge_fit/12000_pairs`: the hinge-axis fit (`estimate_hinge_axes`) over the most
+//!   pairs the replay's first pass keeps per hinge; ns per fit.
 //! - `core/joint/ours`: H4's hinge joint estimator, ns per update.
 //! - `core/chain_step/N_links` (`TrackerConfig::default()`, "best") and
 //!   `core/chain_step/thesis_N_links` (`TrackerConfig::thesis()`): H3's Tracker on an N-segment
@@ -378,6 +380,45 @@ fn mag_fit(c: &mut Criterion) {
     g.finish();
 }
 
+fn hinge_fit(c: &mut Criterion) {
+    use imu_core::calib::hinge::{GyroPair, HingeParams, HingeVerdict, estimate_hinge_axes};
+    use nalgebra::{UnitQuaternion, Vector3};
+    // The most pairs the replay's first pass keeps per hinge (imu-io's cap), from a hinge
+    // about the parent's z: the parent moves as `moving_samples` (its rates and specific
+    // forces), the joint turns θ(t) = 0.8·sin(1.3 t), the child sensor sits at a fixed rotation
+    // to the joint's frame. Rates and specific forces in each sensor's own frame.
+    const PAIRS: usize = 12_000;
+    let parent = moving_samples(PAIRS, 100.0, 0.4);
+    let axis = Vector3::z_axis();
+    let mount = UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1);
+    let pairs: Vec<GyroPair> = parent
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let t_s = k as f32 / 100.0;
+            let (theta, theta_dot) = (0.8 * (1.3 * t_s).sin(), 0.8 * 1.3 * (1.3 * t_s).cos());
+            // Child sensor → parent sensor.
+            let r = UnitQuaternion::from_axis_angle(&axis, theta) * mount;
+            let w1 = Vector3::from(p.gyr_rad_s);
+            let w2 = r.inverse() * (w1 + axis.into_inner() * theta_dot);
+            let a2 = r.inverse() * Vector3::from(p.acc_m_s2);
+            GyroPair::rates(p.gyr_rad_s, w2.into()).with_acc(p.acc_m_s2, a2.into())
+        })
+        .collect();
+    let params = HingeParams::default();
+    let fit = estimate_hinge_axes(&pairs, &params).expect("hinge fit");
+    let off_deg = Vector3::from(fit.axis_parent).angle(&axis).to_degrees();
+    assert!(
+        fit.verdict == HingeVerdict::Reliable && off_deg.min(180.0 - off_deg) < 1.0,
+        "the benchmark's hinge is found: {fit:?}"
+    );
+    let mut g = c.benchmark_group("core/hinge_fit");
+    g.bench_function("12000_pairs", |b| {
+        b.iter(|| black_box(estimate_hinge_axes(black_box(&pairs), &params)))
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
     pipeline,
@@ -385,6 +426,7 @@ criterion_group!(
     orientation,
     joint,
     chain_step,
-    mag_fit
+    mag_fit,
+    hinge_fit
 );
 criterion_main!(benches);

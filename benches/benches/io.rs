@@ -3,6 +3,9 @@
 //!   encoder) through `Session` (decode → 32 pipelines → 32 independent sensors in the Tracker →
 //!   estimates CSV into `io::sink`). Real-time factor = 1 s / time per iteration
 //!   (BENCHMARKS.md computes it; target ≥ 200×).
+//! - `io/replay/32_links_chain_1khz_csv`: the same capture with the 32 modules as one hinge
+//!   chain (`hinge_chain_toml`): the tracker's hinge joints, the chain composed for every row,
+//!   31 joint angles per row.
 //! - `io/mcap_write/*`: `McapSink` writing the same capture as raw serial chunks plus every
 //!   module's SI sample as JSON messages; throughput = bytes of the finished file.
 
@@ -10,7 +13,9 @@ use std::hint::black_box;
 use std::io::Write;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use imu_benches::{moving_samples, replay_session, run_replay, serial_capture};
+use imu_benches::{
+    moving_samples, replay_session, replay_session_with_chain, run_replay, serial_capture,
+};
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::Session;
 use imu_io::sources::SourceEvent;
@@ -56,6 +61,37 @@ fn replay(c: &mut Criterion) {
             || {
                 (
                     session(),
+                    capture
+                        .chunks(CHUNK)
+                        .map(<[u8]>::to_vec)
+                        .collect::<Vec<_>>(),
+                )
+            },
+            |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
+            BatchSize::LargeInput,
+        )
+    });
+    // The same capture as one 32-link hinge chain: every row also composes the chain and
+    // carries 31 joint angles.
+    let mut s = replay_session_with_chain(usize::from(MODULES)).expect("chain session");
+    for chunk in capture.chunks(CHUNK) {
+        s.feed(SourceEvent::SerialBytes {
+            t_ns: None,
+            bytes: chunk.to_vec(),
+        })
+        .expect("feed");
+    }
+    s.finish().expect("finish");
+    assert!(
+        s.rows() as f32 >= 0.9 * RATE_HZ * SECONDS,
+        "chain rows written: {}",
+        s.rows()
+    );
+    g.bench_function("32_links_chain_1khz_csv", |b| {
+        b.iter_batched(
+            || {
+                (
+                    replay_session_with_chain(usize::from(MODULES)).expect("chain session"),
                     capture
                         .chunks(CHUNK)
                         .map(<[u8]>::to_vec)

@@ -153,6 +153,50 @@ pub fn replay_session() -> anyhow::Result<imu_io::session::Session> {
     Ok(s)
 }
 
+/// The chain TOML (FORMATS §3) of [`hinge_chain`]'s shape for the modules of
+/// [`serial_capture`]: segment `seg{i}` carries module `i`, hinge `j{i}` joins `seg{i-1}` and
+/// `seg{i}` with its axis (child side) declared.
+pub fn hinge_chain_toml(links: usize) -> String {
+    const AXES: [&str; 3] = ["[0.0, 0.0, 1.0]", "[0.0, 1.0, 0.0]", "[1.0, 0.0, 0.0]"];
+    let mut text = String::new();
+    for i in 0..links {
+        text += &format!("[[segment]]\nname = \"seg{i}\"\nsensor = \"s{i}\"\nmodule = {i}\n\n");
+    }
+    for i in 1..links {
+        text += &format!(
+            "[[joint]]\nname = \"j{i}\"\nparent = \"seg{}\"\nchild = \"seg{i}\"\nkind = \"hinge\"\naxis = {}\n\n",
+            i - 1,
+            AXES[i % 3]
+        );
+    }
+    text
+}
+
+/// [`replay_session`] with the chain of [`hinge_chain_toml`]: the tracker runs the chain's
+/// hinges (the default method) and every row carries the joint angles too.
+pub fn replay_session_with_chain(links: usize) -> anyhow::Result<imu_io::session::Session> {
+    use imu_io::session::{Session, SessionConfig};
+    use imu_io::sources::SourceInfo;
+    let chain = imu_io::chain_toml::parse_chain(
+        std::path::Path::new("bench-chain.toml"),
+        &hinge_chain_toml(links),
+    )?;
+    let cfg = SessionConfig {
+        discovery_s: 0.01,
+        mcap_samples: false,
+        chain: Some(chain),
+        ..SessionConfig::default()
+    };
+    let info = SourceInfo {
+        kind: "serial-capture",
+        name: "bench".into(),
+        settings: Default::default(),
+    };
+    let mut s = Session::new(cfg, info, None)?;
+    s.set_csv_output(Box::new(std::io::sink()))?;
+    Ok(s)
+}
+
 /// Replays `chunks` of a serial capture through `s` and finishes it; returns the rows written.
 pub fn run_replay(mut s: imu_io::session::Session, chunks: Vec<Vec<u8>>) -> anyhow::Result<u64> {
     use imu_io::sources::SourceEvent;
