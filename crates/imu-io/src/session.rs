@@ -904,9 +904,12 @@ const GT_PENDING_MAX: usize = 4096;
 
 /// An MCAP recording's ground truth ([`SourceEvent::GroundTruth`]) not scored yet. A message
 /// is scored once the samples it belongs to are processed: an orientation when its sensor's
-/// latest sample has reached its time, joint angles when every sensor's has (the raw channels
+/// latest sample has reached its time, joint angles when the first sensor's has, with the
+/// sensors not there yet carried forward to it as a CSV row's estimates are (the raw channels
 /// of a recording are logged when the master forwards them, after the ground truth of the
-/// samples they carry). A message that says it is outside a movement phase is not scored,
+/// samples they carry). (Waiting for every sensor instead scored the simulated human arm's
+/// joints 0.002–0.004° further from the same run's CSV: the sensors past the time are not
+/// carried back.) A message that says it is outside a movement phase is not scored,
 /// as an imu-csv row with `gt.movement` 0 is not.
 #[derive(Debug, Default)]
 struct PendingGroundTruth {
