@@ -29,10 +29,10 @@ fn session() -> Session {
     replay_session().expect("session")
 }
 
-fn replay(c: &mut Criterion) {
-    let capture = serial_capture(MODULES, RATE_HZ, SECONDS);
-    // Check once that the run produces what it should, so the benchmark measures real work.
-    let mut s = session();
+/// Feeds `capture` through `s` as a file delivers it (chunks of `CHUNK` bytes), finishes it and
+/// checks that it did the work a benchmark of it measures: every module discovered, a row per
+/// time step.
+fn check_replay(mut s: Session, capture: &[u8], what: &str) {
     for chunk in capture.chunks(CHUNK) {
         s.feed(SourceEvent::SerialBytes {
             t_ns: None,
@@ -44,60 +44,43 @@ fn replay(c: &mut Criterion) {
     assert_eq!(
         s.sensor_names().len(),
         MODULES as usize,
-        "all modules discovered"
+        "{what}: all modules discovered"
     );
     assert!(
         s.rows() as f32 >= 0.9 * RATE_HZ * SECONDS,
-        "rows written: {}",
+        "{what}: rows written: {}",
         s.rows()
     );
+}
 
+fn replay(c: &mut Criterion) {
+    let capture = serial_capture(MODULES, RATE_HZ, SECONDS);
+    let chain_session = || replay_session_with_chain(usize::from(MODULES)).expect("chain session");
+    // Check once that each run produces what it should, so the benchmark measures real work.
+    check_replay(session(), &capture, "independent sensors");
+    check_replay(chain_session(), &capture, "chain");
+    let chunks = || {
+        capture
+            .chunks(CHUNK)
+            .map(<[u8]>::to_vec)
+            .collect::<Vec<_>>()
+    };
     let mut g = c.benchmark_group("io/replay");
     g.throughput(Throughput::Elements(
         (RATE_HZ * SECONDS) as u64 * u64::from(MODULES),
     ));
     g.bench_function("32_modules_1khz_csv", |b| {
         b.iter_batched(
-            || {
-                (
-                    session(),
-                    capture
-                        .chunks(CHUNK)
-                        .map(<[u8]>::to_vec)
-                        .collect::<Vec<_>>(),
-                )
-            },
+            || (session(), chunks()),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
     });
     // The same capture as one 32-link hinge chain: every row also composes the chain and
     // carries 31 joint angles.
-    let mut s = replay_session_with_chain(usize::from(MODULES)).expect("chain session");
-    for chunk in capture.chunks(CHUNK) {
-        s.feed(SourceEvent::SerialBytes {
-            t_ns: None,
-            bytes: chunk.to_vec(),
-        })
-        .expect("feed");
-    }
-    s.finish().expect("finish");
-    assert!(
-        s.rows() as f32 >= 0.9 * RATE_HZ * SECONDS,
-        "chain rows written: {}",
-        s.rows()
-    );
     g.bench_function("32_links_chain_1khz_csv", |b| {
         b.iter_batched(
-            || {
-                (
-                    replay_session_with_chain(usize::from(MODULES)).expect("chain session"),
-                    capture
-                        .chunks(CHUNK)
-                        .map(<[u8]>::to_vec)
-                        .collect::<Vec<_>>(),
-                )
-            },
+            || (chain_session(), chunks()),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )

@@ -136,11 +136,19 @@ pub fn serial_capture(modules: u8, rate_hz: f32, seconds: f32) -> Vec<u8> {
 /// The session `io/replay` measures: a serial capture replayed with CSV estimates into
 /// `io::sink` (32 independent sensors when no chain is given), no MCAP output.
 pub fn replay_session() -> anyhow::Result<imu_io::session::Session> {
+    session_with_chain(None)
+}
+
+/// [`replay_session`] with `chain` (`None`: independent sensors).
+fn session_with_chain(
+    chain: Option<imu_io::chain_toml::LoadedChain>,
+) -> anyhow::Result<imu_io::session::Session> {
     use imu_io::session::{Session, SessionConfig};
     use imu_io::sources::SourceInfo;
     let cfg = SessionConfig {
         discovery_s: 0.01,
         mcap_samples: false,
+        chain,
         ..SessionConfig::default()
     };
     let info = SourceInfo {
@@ -175,26 +183,11 @@ pub fn hinge_chain_toml(links: usize) -> String {
 /// [`replay_session`] with the chain of [`hinge_chain_toml`]: the tracker runs the chain's
 /// hinges (the default method) and every row carries the joint angles too.
 pub fn replay_session_with_chain(links: usize) -> anyhow::Result<imu_io::session::Session> {
-    use imu_io::session::{Session, SessionConfig};
-    use imu_io::sources::SourceInfo;
     let chain = imu_io::chain_toml::parse_chain(
         std::path::Path::new("bench-chain.toml"),
         &hinge_chain_toml(links),
     )?;
-    let cfg = SessionConfig {
-        discovery_s: 0.01,
-        mcap_samples: false,
-        chain: Some(chain),
-        ..SessionConfig::default()
-    };
-    let info = SourceInfo {
-        kind: "serial-capture",
-        name: "bench".into(),
-        settings: Default::default(),
-    };
-    let mut s = Session::new(cfg, info, None)?;
-    s.set_csv_output(Box::new(std::io::sink()))?;
-    Ok(s)
+    session_with_chain(Some(chain))
 }
 
 /// Replays `chunks` of a serial capture through `s` and finishes it; returns the rows written.

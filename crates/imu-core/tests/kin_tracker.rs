@@ -496,7 +496,8 @@ fn a_whole_row_is_each_sensors_row() {
     for (i, (seg, sensor, _)) in names.iter().enumerate() {
         let q = mounts[i];
         let q = [q.w as f32, q.i as f32, q.j as f32, q.k as f32];
-        b.add_segment(&SegmentDef::new(seg, sensor).mount(q)).unwrap();
+        b.add_segment(&SegmentDef::new(seg, sensor).mount(q))
+            .unwrap();
     }
     for i in 1..N {
         let a = axes[i - 1];
@@ -537,7 +538,11 @@ fn a_whole_row_is_each_sensors_row() {
                     let own = tr.sensor_row_at(s, t_row).unwrap();
                     let bits = |q: [f32; 4]| q.map(f32::to_bits);
                     assert_eq!(bits(row.quat), bits(own.quat), "sensor {s} at {t_row}");
-                    assert_eq!(bits(row.quat_6d), bits(own.quat_6d), "sensor {s} at {t_row}");
+                    assert_eq!(
+                        bits(row.quat_6d),
+                        bits(own.quat_6d),
+                        "sensor {s} at {t_row}"
+                    );
                     assert_eq!(row.flags, own.flags, "sensor {s} at {t_row}");
                     compared += usize::from(row.quat[0].is_finite());
                 }
