@@ -3077,6 +3077,52 @@ mod tests {
         assert!(table.six_d_names().is_empty());
     }
 
+    /// Ground truth that no processed sample ever reaches (a sensor the session does not track,
+    /// or no samples at all) waits in bounded queues: the newest `GT_PENDING_MAX` of each are
+    /// kept, in order; a message outside a movement phase is not queued.
+    #[test]
+    fn ground_truth_no_sample_reaches_stays_within_its_bound() {
+        use crate::sources::GroundTruth;
+        let info = SourceInfo {
+            kind: "test",
+            name: "gt".into(),
+            settings: Default::default(),
+        };
+        let mut session = Session::new(SessionConfig::default(), info, None).unwrap();
+        let n = GT_PENDING_MAX as u64 + 1000;
+        for k in 0..n {
+            for ev in [
+                GroundTruth::Orientation {
+                    sensor: "ghost".into(),
+                    t_us: k,
+                    quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+                    movement: None,
+                },
+                GroundTruth::Joints {
+                    t_us: k,
+                    angles_rad: vec![("knee".into(), 0.1)],
+                    movement: Some(true),
+                },
+                GroundTruth::Joints {
+                    t_us: k,
+                    angles_rad: vec![("knee".into(), 0.2)],
+                    movement: Some(false),
+                },
+            ] {
+                session.feed(SourceEvent::GroundTruth(ev)).unwrap();
+            }
+        }
+        let p = &session.gt_pending;
+        let ghost = &p.orientation["ghost"];
+        assert_eq!(ghost.len(), GT_PENDING_MAX);
+        assert_eq!(ghost.front().map(|m| m.0), Some(n - GT_PENDING_MAX as u64));
+        assert_eq!(ghost.back().map(|m| m.0), Some(n - 1));
+        assert_eq!(p.joints.len(), GT_PENDING_MAX);
+        assert!(p.joints.iter().all(|(_, a)| a[0].1 == 0.1));
+        assert_eq!(p.joints.back().map(|m| m.0), Some(n - 1));
+        assert!(session.error_table().is_none());
+    }
+
     /// Beyond the limit the kept readings are thinned evenly: every one of the first, every
     /// second or fourth of the later ones, first and last kept, never more than the limit.
     #[test]
