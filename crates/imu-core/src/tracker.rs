@@ -2301,6 +2301,7 @@ impl Tracker {
     /// `f(i, row)`: the row writer's question for a whole row. On a chain with joints the
     /// segments' orientations at `t_us` are composed once, down the chain (O(n)), instead of
     /// from the root for each sensor (O(n·depth)); the rows are the same.
+    #[inline]
     pub fn sensor_rows_at(&self, t_us: u64, mut f: impl FnMut(usize, SensorRow)) {
         let n = self.sensor_count();
         if self.chain.joint_count() == 0 {

@@ -2425,35 +2425,21 @@ impl Session {
         };
         // One pass over the segments, asking the tracker once whether each has started. The
         // estimates are the row's, at `t_us`: a sensor whose latest sample is older (modules on
-        // their own clocks) is carried forward to it (`Tracker::sensor_quat_at`). A chain with
-        // joints has the whole row composed at once (`Tracker::sensor_rows_at`).
-        if self.chain.spec.joint_count() > 0 {
-            self.quats.fill([f32::NAN; 4]);
-            self.quats_6d.fill([f32::NAN; 4]);
-            self.flags.fill(0);
-            let (quats, quats_6d, flags) = (&mut self.quats, &mut self.quats_6d, &mut self.flags);
-            tr.sensor_rows_at(t_us, |seg, r| {
-                if let (Some(q), Some(q6)) = (quats.get_mut(seg), quats_6d.get_mut(seg)) {
-                    *q = r.quat;
-                    *q6 = r.quat_6d;
-                }
-                if let Some(f) = flags.get_mut(seg) {
-                    *f = r.flags.0;
-                }
-            });
-        } else {
-            for (seg, (q, q6)) in self.quats.iter_mut().zip(&mut self.quats_6d).enumerate() {
-                let (quat, quat_6d, flags) = match tr.sensor_row_at(seg, t_us) {
-                    Some(r) => (r.quat, r.quat_6d, r.flags.0),
-                    None => ([f32::NAN; 4], [f32::NAN; 4], 0),
-                };
-                *q = quat;
-                *q6 = quat_6d;
-                if let Some(f) = self.flags.get_mut(seg) {
-                    *f = flags;
-                }
+        // their own clocks) is carried forward to it (`Tracker::sensor_quat_at`); a chain's row
+        // is composed once (`Tracker::sensor_rows_at`).
+        self.quats.fill([f32::NAN; 4]);
+        self.quats_6d.fill([f32::NAN; 4]);
+        self.flags.fill(0);
+        let (quats, quats_6d, flags) = (&mut self.quats, &mut self.quats_6d, &mut self.flags);
+        tr.sensor_rows_at(t_us, |seg, r| {
+            if let (Some(q), Some(q6)) = (quats.get_mut(seg), quats_6d.get_mut(seg)) {
+                *q = r.quat;
+                *q6 = r.quat_6d;
             }
-        }
+            if let Some(f) = flags.get_mut(seg) {
+                *f = r.flags.0;
+            }
+        });
         let mut joint_msgs = Vec::new();
         for (j, (v, jf)) in self
             .joint_vals
