@@ -481,9 +481,9 @@ fn error_table(stdout: &str) -> std::collections::BTreeMap<String, (u64, f64)> {
 /// `/joints/ground_truth`, each with the movement phase) and replay scores it as it scores the
 /// same run's imu-csv `gt.*` columns: the raw frames decode to the CSV's samples, so every
 /// orientation row is the same (samples and RMSE) and each joint is scored at its child's
-/// samples (the CSV at every row) to within 0.01°. Measured when written (human-arm, seed 1):
-/// elbow 0.644° both, wrist 1.420° / 1.421°, every inclination equal. Before, replay of an
-/// MCAP printed no table at all.
+/// samples (the CSV at every row) to within 0.01°. Measured 2026-12-24 (human-arm, seed 1,
+/// `-- --nocapture` prints both tables): elbow 0.712° / 0.713°, wrist 1.578° / 1.579°, every
+/// orientation row equal. Before, replay of an MCAP printed no table at all.
 #[test]
 fn replay_scores_a_simulated_mcaps_ground_truth_as_the_csvs() {
     let dir = tmp("mcap-ground-truth");
