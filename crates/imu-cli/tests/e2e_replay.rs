@@ -621,6 +621,50 @@ fn calibrate_writes_bias_and_axis_that_replay_accepts() {
 }
 
 #[test]
+fn calibrate_leaves_a_spike_the_median_lets_through_out_of_the_rest() {
+    // 3 s of rest at 100 Hz with two +100 °/s spikes in consecutive samples on gyro x: a
+    // 3-sample median cannot remove a pair. Its spike gate, which keeps the integral of what
+    // it passes, turns the pair into readings of about +200, +100 and −100 °/s (the first
+    // spike held back and added to the second, then the return taken for a spike of its own).
+    // Before, those put the x standard deviation at 0.25 rad/s and the rest was refused.
+    let d = tmp("calibrate-outlier");
+    let bias = [0.02, -0.01, 0.005];
+    let mut text =
+        String::from("# rate_hz: 100\nt,s.acc_x,s.acc_y,s.acc_z,s.gyr_x,s.gyr_y,s.gyr_z\n");
+    for k in 0..300 {
+        let n = ((k * 7919) % 13) as f64 * 1e-4 - 6e-4;
+        let spike = if k == 150 || k == 151 { 1.745 } else { 0.0 };
+        text.push_str(&format!(
+            "{:.2},0,0,9.81,{},{},{}\n",
+            k as f64 * 0.01,
+            bias[0] + n + spike,
+            bias[1] - n,
+            bias[2] + n
+        ));
+    }
+    std::fs::write(d.join("rest.csv"), text).unwrap();
+    let out = d.join("cal.toml");
+    let (_, stderr) = ok_output(&[
+        "calibrate",
+        d.join("rest.csv").to_str().unwrap(),
+        "--rest",
+        "0:3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        stderr.contains("sensor 's': 3 isolated outlier reading(s) left out of the rest statistics (gyro x y z [3, 0, 0]"),
+        "{stderr}"
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    let cal = imu_io::calibration::CalibrationFile::parse(&out, &text).unwrap();
+    for (got, want) in cal.sensor["s"].gyr_bias_rad_s.iter().zip(bias) {
+        // (The three readings alone would move the mean by 3.5 / 300 = 0.012 rad/s.)
+        assert!((got - want as f32).abs() < 1e-3, "{text}");
+    }
+}
+
+#[test]
 fn mag_heading_option_reaches_spherical_joints_only() {
     // The simulated human arm has 9-axis modules, a spherical shoulder and two hinges.
     let dir = tmp("mag_heading");

@@ -40,6 +40,17 @@
 //!   [`CalibrationError`] naming the axis and how far over its limit it was when the period
 //!   was not at rest. Statistics use Welford's algorithm on values shifted by the first
 //!   sample, which keeps `f32` accurate when the mean is large compared with the noise.
+//!
+//!   **Isolated outliers** are left out: a reading further from the period's level than both
+//!   [`CAL_OUTLIER_SIGMAS`] standard deviations and the criteria's std limit (a spike the
+//!   median before the calibrator let through, e.g. two ±100 °/s spikes in consecutive
+//!   samples) is removed from every statistic, up to [`CAL_OUTLIERS_MAX`] − 1 per side and
+//!   axis, and counted ([`StaticCalibration::gyr_outliers`]). One such reading among 2 500
+//!   otherwise moves the bias by `spike / 2 500` (0.08 °/s for a doubled spike) and the std
+//!   over its limit, so a still sensor was refused. The calibrator keeps the
+//!   [`CAL_OUTLIERS_MAX`] highest and lowest readings of each axis to do this (no other
+//!   storage); when all of them on one side are outliers there may be more than it kept, and
+//!   that side is left as it is (a period with that many is judged as a whole, as before).
 
 // Per-axis arithmetic over several parallel arrays reads best with an index.
 #![allow(clippy::needless_range_loop)]
@@ -515,6 +526,23 @@ impl AxisStats {
         self.max = self.max.max(x);
     }
 
+    /// Takes back a value `x` at `t_s` that [`push`](Self::push) added (Welford in reverse;
+    /// min and max are left to the caller, who knows what remains). At most `n − 1` values.
+    fn remove(&mut self, t_s: f32, x: f32) {
+        if self.n < 2 {
+            return;
+        }
+        let d = x - self.shift;
+        self.n -= 1;
+        let n = self.n as f32;
+        let (mean_d, mean_t) = (self.mean_d, self.mean_t);
+        self.mean_d += (mean_d - d) / n;
+        self.mean_t += (mean_t - t_s) / n;
+        self.m2 = (self.m2 - (d - self.mean_d) * (d - mean_d)).max(0.0);
+        self.m2_t = (self.m2_t - (t_s - self.mean_t) * (t_s - mean_t)).max(0.0);
+        self.c_tx -= (t_s - self.mean_t) * (d - mean_d);
+    }
+
     /// Number of samples.
     pub const fn count(&self) -> u32 {
         self.n
@@ -560,6 +588,102 @@ impl AxisStats {
             self.c_tx / self.m2_t
         }
     }
+}
+
+/// Highest and lowest readings the calibrator keeps per axis to take isolated outliers out of
+/// a rest period (see the module doc); up to one fewer per side can be removed.
+pub const CAL_OUTLIERS_MAX: usize = 4;
+
+/// A calibration reading is an outlier when it is further than this many standard deviations
+/// (of the period without its kept extremes) from the period's level, and further than the
+/// criteria's std limit.
+pub const CAL_OUTLIER_SIGMAS: f32 = 8.0;
+
+/// Fewest readings of an axis for outliers to be looked for (the level and spread must come
+/// from many more readings than the extremes set aside).
+const CAL_OUTLIER_MIN_SAMPLES: u32 = 10 * CAL_OUTLIERS_MAX as u32;
+
+/// The [`CAL_OUTLIERS_MAX`] highest (descending) and lowest (ascending) `(value, t_s)` of one
+/// axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Extremes {
+    hi: [(f32, f32); CAL_OUTLIERS_MAX],
+    lo: [(f32, f32); CAL_OUTLIERS_MAX],
+}
+
+impl Default for Extremes {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Extremes {
+    const fn new() -> Self {
+        Self {
+            hi: [(f32::NEG_INFINITY, 0.0); CAL_OUTLIERS_MAX],
+            lo: [(f32::INFINITY, 0.0); CAL_OUTLIERS_MAX],
+        }
+    }
+
+    fn push(&mut self, t_s: f32, x: f32) {
+        if !x.is_finite() || !t_s.is_finite() {
+            return;
+        }
+        insert_sorted(&mut self.hi, (x, t_s), |a, b| a > b);
+        insert_sorted(&mut self.lo, (x, t_s), |a, b| a < b);
+    }
+
+    /// `stats` (which holds every reading pushed here) without the axis's outliers, and how
+    /// many were removed.
+    fn without_outliers(&self, stats: &AxisStats, std_limit: f32) -> (AxisStats, u32) {
+        if stats.count() < CAL_OUTLIER_MIN_SAMPLES {
+            return (*stats, 0);
+        }
+        // The level and spread of the period without any kept extreme.
+        let mut trimmed = *stats;
+        for &(x, t) in self.hi.iter().chain(&self.lo) {
+            trimmed.remove(t, x);
+        }
+        let level = trimmed.mean();
+        let gate = (CAL_OUTLIER_SIGMAS * trimmed.std()).max(std_limit);
+        if !gate.is_finite() {
+            return (*stats, 0);
+        }
+        let mut out = *stats;
+        let mut removed = 0;
+        // Outliers on a side are a prefix of its sorted extremes; a side whose every kept
+        // extreme is one may hold more than were kept, and stays as it is.
+        let hi_n = self.hi.iter().take_while(|e| e.0 - level > gate).count();
+        if hi_n < CAL_OUTLIERS_MAX {
+            for &(x, t) in &self.hi[..hi_n] {
+                out.remove(t, x);
+            }
+            out.max = self.hi[hi_n].0;
+            removed += hi_n as u32;
+        }
+        let lo_n = self.lo.iter().take_while(|e| level - e.0 > gate).count();
+        if lo_n < CAL_OUTLIERS_MAX {
+            for &(x, t) in &self.lo[..lo_n] {
+                out.remove(t, x);
+            }
+            out.min = self.lo[lo_n].0;
+            removed += lo_n as u32;
+        }
+        (out, removed)
+    }
+}
+
+/// Inserts `e` into `list`, kept sorted by `before` on the value, dropping the last entry.
+fn insert_sorted(
+    list: &mut [(f32, f32); CAL_OUTLIERS_MAX],
+    e: (f32, f32),
+    before: impl Fn(f32, f32) -> bool,
+) {
+    let Some(at) = list.iter().position(|x| before(e.0, x.0)) else {
+        return;
+    };
+    list.copy_within(at..CAL_OUTLIERS_MAX - 1, at + 1);
+    list[at] = e;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -742,6 +866,10 @@ pub struct StaticCalibration {
     pub acc_drift_m_s2: Vec3,
     /// Samples with a finite gyro reading.
     pub samples: u32,
+    /// Isolated outliers left out of each gyro axis's statistics (see the module doc).
+    pub gyr_outliers: [u32; 3],
+    /// Isolated outliers left out of each accelerometer axis's statistics.
+    pub acc_outliers: [u32; 3],
     /// Duration of the period, s.
     pub duration_s: f32,
 }
@@ -753,6 +881,8 @@ pub struct StaticCalibrator {
     last_t_us: u64,
     gyr: [AxisStats; 3],
     acc: [AxisStats; 3],
+    gyr_extremes: [Extremes; 3],
+    acc_extremes: [Extremes; 3],
     samples: u32,
 }
 
@@ -764,6 +894,8 @@ impl StaticCalibrator {
             last_t_us: 0,
             gyr: [AxisStats::new(); 3],
             acc: [AxisStats::new(); 3],
+            gyr_extremes: [Extremes::new(); 3],
+            acc_extremes: [Extremes::new(); 3],
             samples: 0,
         }
     }
@@ -790,15 +922,17 @@ impl StaticCalibrator {
         for i in 0..3 {
             self.gyr[i].push(t_s, gyr_rad_s[i]);
             self.acc[i].push(t_s, acc_m_s2[i]);
+            self.gyr_extremes[i].push(t_s, gyr_rad_s[i]);
+            self.acc_extremes[i].push(t_s, acc_m_s2[i]);
         }
     }
 
-    /// Per-axis gyro statistics.
+    /// Per-axis gyro statistics (every reading; [`finish`](Self::finish) leaves outliers out).
     pub const fn gyr_stats(&self) -> &[AxisStats; 3] {
         &self.gyr
     }
 
-    /// Per-axis accelerometer statistics.
+    /// Per-axis accelerometer statistics (every reading).
     pub const fn acc_stats(&self) -> &[AxisStats; 3] {
         &self.acc
     }
@@ -862,10 +996,14 @@ impl StaticCalibrator {
             acc_spread_m_s2: [f32::NAN; 3],
             acc_drift_m_s2: [f32::NAN; 3],
             samples: self.samples,
+            gyr_outliers: [0; 3],
+            acc_outliers: [0; 3],
             duration_s,
         };
         for i in 0..3 {
-            let g = &self.gyr[i];
+            let (g, n) = self.gyr_extremes[i].without_outliers(&self.gyr[i], c.gyr_std_max_rad_s);
+            cal.gyr_outliers[i] = n;
+            let g = &g;
             if g.count() >= 2 {
                 cal.gyr_bias_rad_s[i] = g.mean();
                 cal.gyr_var_rad2_s2[i] = g.variance();
@@ -886,7 +1024,9 @@ impl StaticCalibrator {
                     c.gyr_drift_max_rad_s,
                 );
             }
-            let a = &self.acc[i];
+            let (a, n) = self.acc_extremes[i].without_outliers(&self.acc[i], c.acc_std_max_m_s2);
+            cal.acc_outliers[i] = n;
+            let a = &a;
             if a.count() >= 2 {
                 cal.acc_mean_m_s2[i] = a.mean();
                 cal.acc_var_m2_s4[i] = a.variance();
@@ -959,6 +1099,113 @@ mod tests {
             var
         );
         assert!((s.spread() - 0.04).abs() < 1e-5);
+    }
+
+    /// Deterministic noise in about ±`scale` (sum of two uniforms: triangular).
+    fn noise(state: &mut u32, scale: f32) -> f32 {
+        let mut u = || {
+            *state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (*state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        scale * (u() + u())
+    }
+
+    /// 2.5 s at 1 kHz of a still sensor (bias `[0.02, -0.05, 0.01]` rad/s, noise ~0.004 rad/s
+    /// and ~0.02 m/s²) with `spikes` `(sample, axis, rad/s)` added to the gyro.
+    fn rest_period(spikes: &[(usize, usize, f32)]) -> StaticCalibrator {
+        let mut c = StaticCalibrator::new();
+        let mut rng = 7u32;
+        for k in 0..2500 {
+            let mut g = [0.02, -0.05, 0.01].map(|b: f32| b + noise(&mut rng, 0.01));
+            let a = [0.1, -0.2, 9.8].map(|m: f32| m + noise(&mut rng, 0.05));
+            for &(at, axis, v) in spikes {
+                if at == k {
+                    g[axis] += v;
+                }
+            }
+            c.push(1_000_000 + k as u64 * 1000, g, a);
+        }
+        c
+    }
+
+    #[test]
+    fn removing_a_value_undoes_pushing_it() {
+        let (mut with, mut without) = (AxisStats::new(), AxisStats::new());
+        let mut rng = 3u32;
+        for k in 0..500 {
+            let (t, x) = (
+                k as f32 * 0.01,
+                0.3 + noise(&mut rng, 0.01) + 0.001 * k as f32,
+            );
+            with.push(t, x);
+            without.push(t, x);
+            if k == 200 {
+                with.push(t + 0.005, 3.6);
+            }
+        }
+        with.remove(2.005, 3.6);
+        assert_eq!(with.count(), without.count());
+        assert!((with.mean() - without.mean()).abs() < 1e-6);
+        assert!((with.variance() - without.variance()).abs() < 1e-7);
+        assert!((with.slope_per_s() - without.slope_per_s()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn calibration_leaves_isolated_outliers_out() {
+        let clean = rest_period(&[]).finish(&CalibrationCriteria::default());
+        let clean = clean.expect("a still period is accepted");
+        assert_eq!((clean.gyr_outliers, clean.acc_outliers), ([0; 3], [0; 3]));
+        // Three doubled thesis spikes up on y (one the very first reading), one down; one on z.
+        let spikes = [
+            (0, 1, 3.5),
+            (900, 1, 3.6),
+            (901, 1, -3.4),
+            (1500, 1, 3.6),
+            (2000, 2, -1.7),
+        ];
+        let cal = rest_period(&spikes)
+            .finish(&CalibrationCriteria::default())
+            .expect("isolated outliers do not refuse a still period");
+        assert_eq!(cal.gyr_outliers, [0, 4, 1]);
+        assert_eq!(cal.acc_outliers, [0; 3]);
+        assert_eq!(cal.samples, 2500);
+        // (The removed readings take their own noise with them: the statistics are those of
+        // 2 495 or 2 499 of the clean period's readings, within 1e-5 rad/s of its bias.)
+        for i in 0..3 {
+            let db = (cal.gyr_bias_rad_s[i] - clean.gyr_bias_rad_s[i]).abs();
+            assert!(db < 1e-5, "axis {i}: bias off the clean period's by {db}");
+            let dv = (cal.gyr_var_rad2_s2[i] / clean.gyr_var_rad2_s2[i] - 1.0).abs();
+            assert!(dv < 1e-2, "axis {i}: variance off by {dv} (relative)");
+            let dd = (cal.gyr_drift_rad_s[i] - clean.gyr_drift_rad_s[i]).abs();
+            assert!(dd < 1e-5, "axis {i}: drift off by {dd}");
+            assert!((cal.gyr_spread_rad_s[i] - clean.gyr_spread_rad_s[i]).abs() < 1e-6);
+        }
+        // Without the removal the same period was refused: the y std is 0.13 rad/s.
+        let y = rest_period(&spikes).gyr_stats()[1];
+        assert!(y.std() > 0.1, "{}", y.std());
+    }
+
+    #[test]
+    fn a_period_with_more_outliers_than_kept_is_judged_whole() {
+        // CAL_OUTLIERS_MAX spikes up on x: there may be more than were kept, none is removed.
+        let spikes: [(usize, usize, f32); CAL_OUTLIERS_MAX] =
+            core::array::from_fn(|k| (300 + 500 * k, 0, 3.0));
+        match rest_period(&spikes).finish(&CalibrationCriteria::default()) {
+            Err(CalibrationError::NotAtRest {
+                sensor: CalSensor::Gyroscope,
+                axis: 0,
+                statistic: CalStatistic::Std,
+                ..
+            }) => {}
+            other => panic!("expected a refusal on the x std, got {other:?}"),
+        }
+        // Real motion in the period (0.3 rad/s for 0.2 s on z) is no outlier either.
+        let turn: Vec<_> = (1000..1200).map(|k| (k, 2, 0.3)).collect();
+        let r = rest_period(&turn).finish(&CalibrationCriteria::default());
+        assert!(
+            matches!(r, Err(CalibrationError::NotAtRest { axis: 2, .. })),
+            "{r:?}"
+        );
     }
 
     #[test]

@@ -68,3 +68,15 @@ fn best_method_stays_near_the_accuracy_targets() {
         );
     }
 }
+
+#[test]
+fn a_start_rest_with_a_spike_pair_still_calibrates() {
+    // chain5 seed 8: link_e's start rest holds two ±100 °/s spikes that its median cannot
+    // remove (the calibration's y standard deviation was 0.11 rad/s, over the 0.05 limit, and
+    // the whole evaluation stopped). The calibrator leaves such isolated readings out.
+    let sc = Scenario::by_name("chain5", 8).unwrap();
+    for m in [Method::Thesis, Method::Best] {
+        let r = evaluate(&sc, 8, m).unwrap_or_else(|e| panic!("{m:?}: {e}"));
+        assert!(r.rmse_deg < 3.0, "{m:?}: {r:?}");
+    }
+}

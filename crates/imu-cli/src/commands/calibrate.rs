@@ -203,6 +203,13 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                         a.input.display(),
                     )
                 })?;
+                let outliers: u32 = sc.gyr_outliers.iter().chain(&sc.acc_outliers).sum();
+                if outliers > 0 {
+                    eprintln!(
+                        "sensor '{name}': {outliers} isolated outlier reading(s) left out of the rest statistics (gyro x y z {:?}, accelerometer x y z {:?})",
+                        sc.gyr_outliers, sc.acc_outliers
+                    );
+                }
                 (Calibration::from(&sc), Some(sc.samples))
             }
             None => (Calibration::NONE, None),
