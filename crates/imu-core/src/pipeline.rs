@@ -618,6 +618,18 @@ impl PipelineConfig {
             "finite and ≥ 0",
         )?;
         require(
+            r.gyr_mean_fresh_max_rad_s > 0.0,
+            "rest.gyr_mean_fresh_max_rad_s",
+            r.gyr_mean_fresh_max_rad_s,
+            "positive (infinity disables the check)",
+        )?;
+        require(
+            r.gyr_mean_fresh_growth_rad_s2 >= 0.0,
+            "rest.gyr_mean_fresh_growth_rad_s2",
+            r.gyr_mean_fresh_growth_rad_s2,
+            "≥ 0",
+        )?;
+        require(
             non_neg(r.min_duration_s),
             "rest.min_duration_s",
             r.min_duration_s,
@@ -752,6 +764,11 @@ pub struct ModulePipeline {
     bias_known: bool,
     /// Time spent at rest with bias tracking since the bias became unknown, s.
     bias_learn_s: f32,
+    /// Seconds since the bias was last measured at rest in this run (a finished static
+    /// calibration, or tracking at rest once it has settled); `None` when it was not (a
+    /// calibration file may be of another day). The rest detector then bounds the rate's
+    /// mean around it ([`RestDetector::update_with_fresh_bias`]).
+    bias_age_s: Option<f32>,
     /// [`BiasTracking::FirstRest`]: the first rest with bias learning has ended.
     bias_first_rest_over: bool,
     /// The calibration corrects the magnetometer ([`Calibration::corrects_mag`]).
@@ -789,6 +806,7 @@ impl ModulePipeline {
             calibrator: None,
             bias_known: false,
             bias_learn_s: 0.0,
+            bias_age_s: None,
             bias_first_rest_over: false,
             mag_corrected: false,
         };
@@ -831,6 +849,7 @@ impl ModulePipeline {
         self.bias_known = c.gyr_bias_rad_s.iter().any(|&b| b != 0.0)
             || c.gyr_var_rad2_s2.iter().any(|&v| is_pos_finite(v));
         self.bias_learn_s = 0.0;
+        self.bias_age_s = None;
         self.bias_first_rest_over = false;
         let bias_params = match self.config.bias_tracking {
             BiasTracking::Kalman(p) => p,
@@ -982,6 +1001,8 @@ impl ModulePipeline {
                 mag_soft_iron: self.calibration.mag_soft_iron,
                 ..Calibration::from(c)
             });
+            // Measured at rest just now.
+            self.bias_age_s = Some(0.0);
         }
         Some(result)
     }
@@ -1242,9 +1263,17 @@ impl ModulePipeline {
         let sat = SampleFlags::ACC_SATURATED | SampleFlags::GYR_SATURATED;
         let valid = flags.0 & sat == 0;
         let known_bias = if self.bias_known { Some(bias) } else { None };
-        let at_rest = self
-            .rest
-            .update_with_bias(dt_s, gyr_rest, known_bias, acc_rest, valid);
+        if let Some(age) = &mut self.bias_age_s {
+            *age += dt_s;
+        }
+        let at_rest = self.rest.update_with_fresh_bias(
+            dt_s,
+            gyr_rest,
+            known_bias,
+            self.bias_age_s,
+            acc_rest,
+            valid,
+        );
         if at_rest {
             flags.insert(SampleFlags::AT_REST);
         }
@@ -1285,7 +1314,9 @@ impl ModulePipeline {
                         flags.insert(SampleFlags::BIAS_UPDATED);
                         self.bias_learn_s += dt_s;
                         if self.bias_learn_s >= 3.0 * tau_s {
+                            // Settled on this run's rests (within 5 % of a step): measured.
                             self.bias_known = true;
+                            self.bias_age_s = Some(0.0);
                         }
                     }
                 }
@@ -1309,6 +1340,7 @@ impl ModulePipeline {
                     self.bias_learn_s += dt_s;
                     if self.bias_learn_s >= 3.5 * params.bias_time_constant_s(dt_s) {
                         self.bias_known = true;
+                        self.bias_age_s = Some(0.0);
                     }
                 }
             }

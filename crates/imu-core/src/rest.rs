@@ -8,7 +8,11 @@
 //!   2. the running mean of the rate is a plausible *bias*: its norm is at most
 //!      [`RestConfig::gyr_bias_max_rad_s`] (a generous limit for an uncalibrated part), and,
 //!      when the caller knows the bias ([`RestDetector::update_with_bias`] with `Some(b)`),
-//!      each reading is at most [`RestConfig::gyr_norm_max_rad_s`] away from it;
+//!      each reading is at most [`RestConfig::gyr_norm_max_rad_s`] away from it; when the
+//!      bias was measured at rest in this run ([`RestDetector::update_with_fresh_bias`]),
+//!      the running mean must also be within [`RestConfig::gyr_mean_fresh_max_rad_s`] of it,
+//!      a bound that grows by [`RestConfig::gyr_mean_fresh_growth_rad_s2`] per second since
+//!      that measurement (a MEMS bias drifts by far less than a slowly turning sensor moves);
 //!   3. the specific force stays within [`RestConfig::acc_dev_max_m_s2`] of its running mean,
 //!      `|f|` is within [`RestConfig::acc_g_tol_m_s2`] of g, and the *direction* of the mean
 //!      specific force has not turned by more than [`RestConfig::acc_dir_max_rad`] since the
@@ -32,8 +36,13 @@
 //!   accelerometer unchanged: a constant yaw rate below [`RestConfig::gyr_bias_max_rad_s`]
 //!   (default 10 °/s) is indistinguishable from a bias with gyro and accelerometer alone and
 //!   is taken as rest while the bias is unknown; once it is known, below
-//!   [`RestConfig::gyr_norm_max_rad_s`] (2 °/s) from it. Raise `gyr_bias_max_rad_s` for parts
-//!   whose zero-rate offset can be larger (e.g. ±20 °/s), at the cost of that blind range.
+//!   [`RestConfig::gyr_norm_max_rad_s`] (2 °/s) from it, and once it was measured in this run,
+//!   below [`RestConfig::gyr_mean_fresh_max_rad_s`] (0.2 °/s) from it, plus the drift allowed
+//!   since. Raise `gyr_bias_max_rad_s` for parts whose zero-rate offset can be larger (e.g.
+//!   ±20 °/s), at the cost of that blind range. (A bias tracker that learns at every rest
+//!   learns what passes as rest: with the 2 °/s bound alone the simulated gimbal's slow
+//!   phases, exact sensors and all, were learnt as bias — `imu9-random` 6D RMSE up to 10°;
+//!   the human arm's torso sway cost its joints 0.1–0.3°.)
 //! - [`StaticCalibrator`]: accumulates a rest period and returns, per axis, the mean (the gyro
 //!   bias, the at-rest specific force), the noise variance (for the KFs' `R`), the spread
 //!   (max − min) and the drift (least-squares slope × duration), with the sample count; or a
@@ -93,6 +102,14 @@ pub struct RestConfig {
     /// Longest run of gyro readings off their mean that is taken as an isolated spike (held,
     /// not counted, not averaged) rather than as motion, s.
     pub spike_max_s: f32,
+    /// Largest distance of the gyro rate's running mean from a bias measured at rest in this
+    /// run, rad/s (norm), right after that measurement
+    /// ([`RestDetector::update_with_fresh_bias`]).
+    pub gyr_mean_fresh_max_rad_s: f32,
+    /// Growth of that bound per second since the measurement, rad/s²: the bias drift the
+    /// detector allows for (once the bound reaches [`gyr_norm_max_rad_s`](Self::gyr_norm_max_rad_s)
+    /// it no longer matters).
+    pub gyr_mean_fresh_growth_rad_s2: f32,
 }
 
 impl Default for RestConfig {
@@ -100,7 +117,14 @@ impl Default for RestConfig {
     /// at most 10 °/s (the plausibility limit of an uncalibrated bias; the simulated LPR503AL
     /// has σ = 2 °/s per axis); accelerometer: 0.5 m/s² deviation (τ = 0.5 s), 0.5 m/s² from
     /// g, direction within 1°; 1.5 s minimum, 0.25 s max gap, spikes up to 0.02 s (two
-    /// samples at 100 Hz). Thresholds of the same order as VQF's rest detection.
+    /// samples at 100 Hz). Thresholds of the same order as VQF's rest detection. A bias
+    /// measured at rest in this run: the mean within 0.2 °/s of it, plus 0.01 °/s per second
+    /// since (0.6 °/s per minute, a MEMS gyro warming up).
+    ///
+    /// (0.2 °/s from `imu-cli eval --seed 1..6`, best method, with the bound alone: 0.3 / 0.2 /
+    /// 0.15 / 0.1 °/s gave chain32 mean RMSE 1.18 / 1.16 / 1.16 / 1.16° (none: 1.33), the
+    /// human arm 0.77 / 0.75 / 0.74 / 0.74° (0.90), imu9-random 0.97 / 0.95 / 0.94 / 0.94°
+    /// (1.04); the FANUC experiments, whose rests are real, within 0.005°.)
     fn default() -> Self {
         Self {
             gyr_norm_max_rad_s: 2.0 * DEG,
@@ -115,6 +139,8 @@ impl Default for RestConfig {
             min_duration_s: 1.5,
             max_gap_s: 0.25,
             spike_max_s: 0.02,
+            gyr_mean_fresh_max_rad_s: 0.2 * DEG,
+            gyr_mean_fresh_growth_rad_s2: 0.01 * DEG,
         }
     }
 }
@@ -130,6 +156,9 @@ pub enum RestViolation {
     /// The gyro's running mean is over [`RestConfig::gyr_bias_max_rad_s`]: too large for a
     /// bias, the sensor turns.
     GyroBias,
+    /// The gyro's running mean is further from a bias measured in this run than
+    /// [`RestConfig::gyr_mean_fresh_max_rad_s`] plus the drift allowed since: a slow turn.
+    GyroMeanOffBias,
     /// Specific force away from its running mean.
     AccDeviation,
     /// `|f|` away from g.
@@ -245,12 +274,38 @@ impl RestDetector {
         acc_m_s2: Vec3,
         valid: bool,
     ) -> bool {
+        self.update_with_fresh_bias(dt_s, gyr_rad_s, bias_rad_s, None, acc_m_s2, valid)
+    }
+
+    /// [`update_with_bias`](Self::update_with_bias) where the caller also says how long ago,
+    /// in seconds, the bias was measured at rest in this run (`None`: not measured here, e.g.
+    /// a calibration file of another day, whose bias may be off by the day-to-day offset):
+    /// the running mean must then also lie within
+    /// [`gyr_mean_fresh_max_rad_s`](RestConfig::gyr_mean_fresh_max_rad_s) +
+    /// [`gyr_mean_fresh_growth_rad_s2`](RestConfig::gyr_mean_fresh_growth_rad_s2) · age of it.
+    #[cfg_attr(not(target_os = "none"), inline(always))]
+    pub fn update_with_fresh_bias(
+        &mut self,
+        dt_s: f32,
+        gyr_rad_s: Vec3,
+        bias_rad_s: Option<Vec3>,
+        bias_age_s: Option<f32>,
+        acc_m_s2: Vec3,
+        valid: bool,
+    ) -> bool {
         let dt = if dt_s.is_finite() && dt_s > 0.0 {
             dt_s
         } else {
             0.0
         };
-        match self.check(dt, gyr_rad_s, bias_rad_s, acc_m_s2, valid) {
+        let mean_max = match (bias_rad_s, bias_age_s) {
+            (Some(_), Some(age)) => {
+                self.config.gyr_mean_fresh_max_rad_s
+                    + self.config.gyr_mean_fresh_growth_rad_s2 * age.max(0.0)
+            }
+            _ => f32::INFINITY,
+        };
+        match self.check(dt, gyr_rad_s, bias_rad_s, mean_max, acc_m_s2, valid) {
             Check::Still => {
                 self.sample_still = true;
                 self.spike_s = 0.0;
@@ -279,7 +334,15 @@ impl RestDetector {
     }
 
     #[cfg_attr(not(target_os = "none"), inline(always))]
-    fn check(&mut self, dt: f32, gyr: Vec3, bias: Option<Vec3>, acc: Vec3, valid: bool) -> Check {
+    fn check(
+        &mut self,
+        dt: f32,
+        gyr: Vec3,
+        bias: Option<Vec3>,
+        mean_max: f32,
+        acc: Vec3,
+        valid: bool,
+    ) -> Check {
         if !valid {
             return Check::Broken(RestViolation::Invalid);
         }
@@ -355,6 +418,20 @@ impl RestDetector {
         let bias_max = self.config.gyr_bias_max_rad_s;
         if m2 > bias_max * bias_max {
             return Check::Broken(RestViolation::GyroBias);
+        }
+        // A bias measured in this run: the mean itself near it (a slow turn's mean is its rate).
+        if let (Some(b), true) = (bias, mean_max < self.config.gyr_norm_max_rad_s) {
+            let mut e2 = 0.0;
+            for i in 0..3 {
+                let m = self.gyr_mean_rad_s[i];
+                if gyr[i].is_finite() && m.is_finite() {
+                    let d = m - if b[i].is_finite() { b[i] } else { 0.0 };
+                    e2 += d * d;
+                }
+            }
+            if e2 > mean_max * mean_max {
+                return Check::Broken(RestViolation::GyroMeanOffBias);
+            }
         }
         let mut d2 = 0.0;
         for i in 0..3 {

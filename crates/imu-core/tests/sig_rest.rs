@@ -212,3 +212,56 @@ fn detector_refuses_motion_and_accepts_rest_irregular_dt() {
     assert!(!d.update(1.0, [0.0; 3], F_REST, true));
     assert_eq!(d.last_violation(), Some(RestViolation::Gap));
 }
+
+/// 10 s at 100 Hz of a steady yaw of `rate` rad/s on top of `BIAS` (gravity unchanged: the
+/// accelerometer cannot see a turn about the vertical), fed with `bias` and `age`; returns
+/// whether rest was declared at the end.
+fn slow_yaw_at_rest(rate: f32, bias: Option<[f32; 3]>, age_s: Option<f32>) -> bool {
+    let mut rng = Rng(7);
+    let mut d = RestDetector::new(RestConfig::default());
+    let mut rest = false;
+    for k in 0..1000 {
+        let (mut g, a) = still(&mut rng);
+        g[2] += rate;
+        let dt = if k == 0 { 0.0 } else { 0.01 };
+        rest = d.update_with_fresh_bias(dt, g, bias, age_s, a, true);
+    }
+    rest
+}
+
+#[test]
+fn a_bias_measured_in_this_run_tells_a_slow_yaw_from_rest() {
+    let deg = core::f32::consts::PI / 180.0;
+    // Still at the measured bias: rest, fresh or not.
+    assert!(slow_yaw_at_rest(0.0, Some(BIAS), Some(0.0)));
+    assert!(slow_yaw_at_rest(0.0, Some(BIAS), None));
+    // 1 °/s about the vertical: within the 2 °/s of a known bias, so rest unless the bias was
+    // measured in this run (its running mean is then 1 °/s off the 0.2 °/s bound).
+    assert!(slow_yaw_at_rest(1.0 * deg, Some(BIAS), None));
+    assert!(
+        slow_yaw_at_rest(1.0 * deg, None, Some(0.0)),
+        "no bias: nothing to compare"
+    );
+    assert!(!slow_yaw_at_rest(1.0 * deg, Some(BIAS), Some(0.0)));
+    assert!(
+        !slow_yaw_at_rest(0.3 * deg, Some(BIAS), Some(5.0)),
+        "bound 0.25 °/s after 5 s"
+    );
+    // The bound grows by 0.01 °/s per second since the measurement: after 100 s, 1.2 °/s.
+    assert!(slow_yaw_at_rest(1.0 * deg, Some(BIAS), Some(100.0)));
+    let mut d = RestDetector::new(RestConfig::default());
+    let mut rng = Rng(7);
+    for k in 0..300 {
+        let (mut g, a) = still(&mut rng);
+        g[2] += 1.0 * deg;
+        d.update_with_fresh_bias(
+            if k == 0 { 0.0 } else { 0.01 },
+            g,
+            Some(BIAS),
+            Some(0.0),
+            a,
+            true,
+        );
+    }
+    assert_eq!(d.last_violation(), Some(RestViolation::GyroMeanOffBias));
+}

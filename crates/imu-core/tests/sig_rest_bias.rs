@@ -331,3 +331,57 @@ fn first_rest_tracking_learns_once_and_removes_only_the_excess() {
     assert!(p.at_rest(), "the second rest is recognised");
     assert_eq!(p.bias_rad_s(), learnt, "held after the first rest");
 }
+
+#[test]
+fn a_bias_calibrated_in_this_run_is_not_pulled_toward_a_slow_yaw() {
+    // 3 s still (calibrated over, the bias then measured in this run), then 12 s of a steady
+    // 1 °/s turn about the vertical, which neither the gyro's deviation nor the accelerometer
+    // can tell from a bias. A bias from elsewhere (a file) lets the tracker take the turn for
+    // rest and learn it; a measured one bounds the rest mean to 0.2 °/s around it.
+    let run = |measured: bool| {
+        let mut p = ModulePipeline::new(PipelineConfig {
+            gyr_axes_present: [true; 3],
+            ..PipelineConfig::default()
+        });
+        let mut rng = Rng(11);
+        let mut k = 0u64;
+        if measured {
+            p.start_calibration();
+        } else {
+            let mut c = imu_core::pipeline::Calibration::NONE;
+            c.gyr_bias_rad_s = BIAS_RAD_S;
+            p.set_calibration(&c);
+        }
+        while k < 300 {
+            let mut s = still_sample(&mut rng, k);
+            s.gyr_rad_s = rng.noisy(BIAS_RAD_S, GYR_STD);
+            p.process_sample(&s).unwrap();
+            k += 1;
+        }
+        if measured {
+            p.finish_calibration(&Default::default()).unwrap().unwrap();
+        }
+        let mut rest_samples = 0;
+        while k < 1500 {
+            let mut s = still_sample(&mut rng, k);
+            s.gyr_rad_s = rng.noisy(BIAS_RAD_S, GYR_STD);
+            s.gyr_rad_s[2] += DEG;
+            let out = p.process_sample(&s).unwrap();
+            rest_samples += usize::from(out.flags.contains(SampleFlags::AT_REST));
+            k += 1;
+        }
+        ((p.bias_rad_s()[2] - BIAS_RAD_S[2]) / DEG, rest_samples)
+    };
+    let (learnt_deg_s, rest) = run(false);
+    assert!(
+        rest > 800 && learnt_deg_s > 0.5,
+        "from a file: {learnt_deg_s} °/s, {rest} at rest"
+    );
+    // (The rest of the calibration goes on until the running mean, τ = 0.5 s, is 0.2 °/s off:
+    // 0.11 s into the turn.)
+    let (learnt_deg_s, rest) = run(true);
+    assert!(
+        rest < 15 && learnt_deg_s.abs() < 0.05,
+        "measured: {learnt_deg_s} °/s learnt, {rest} samples at rest"
+    );
+}
