@@ -216,7 +216,11 @@ fn live_source_calibrates_its_magnetometer_from_the_motion_so_far() {
     println!("{}", h.state().calibration.active.join("\n"));
     step_until(&mut h, 120.0, "the end of the stream", true, |a| a.ended);
     h.step();
-    // Seek back to 2 s: the simulator starts over, before any live fit could be made.
+    // Seek back to 2 s: the simulator starts over, before any live fit could be made. (In
+    // real time: at full speed the stream after the seek can run past 5 s and fill the
+    // history before this thread looks, when other tests share the cores — 2 runs in 3 of
+    // this test binary timed out that way.)
+    h.state_mut().set_speed(imu_gui::Speed::Factor(1.0));
     h.state_mut().send_seek(2.0);
     step_until(&mut h, 60.0, "data after the seek", true, |a| {
         a.store

@@ -81,8 +81,10 @@ pub fn connect_sim(h: &mut Harness<'static, GuiApp>, scenario: &str, min_samples
     h.state_mut().form.scenario = scenario.into();
     h.step();
     h.get_by_label("Connect").click();
+    // Connected first: the sample count is the previous source's until the new one connects
+    // (the store starts over then), and a form clicked before that finds its buttons disabled.
     step_until(h, 60.0, "simulated samples", true, |a| {
-        a.store.samples_received > min_samples
+        a.connected.is_some() && a.store.samples_received > min_samples
     });
 }
 
