@@ -408,15 +408,11 @@ impl RestDetector {
         if dt > self.config.max_gap_s {
             return Check::Broken(RestViolation::Gap);
         }
-        // The mean's norm, and its distance from the bias (when one is given).
-        let b = bias.unwrap_or([0.0; 3]);
-        let (mut m2, mut e2) = (0.0, 0.0);
+        let mut m2 = 0.0;
         for i in 0..3 {
             let m = self.gyr_mean_rad_s[i];
             if gyr[i].is_finite() && m.is_finite() {
                 m2 += m * m;
-                let d = m - if b[i].is_finite() { b[i] } else { 0.0 };
-                e2 += d * d;
             }
         }
         let bias_max = self.config.gyr_bias_max_rad_s;
@@ -424,8 +420,20 @@ impl RestDetector {
             return Check::Broken(RestViolation::GyroBias);
         }
         // A bias measured in this run: the mean itself near it (a slow turn's mean is its rate).
-        if bias.is_some() && mean_max < self.config.gyr_norm_max_rad_s && e2 > mean_max * mean_max {
-            return Check::Broken(RestViolation::GyroMeanOffBias);
+        // (A loop of its own: folded into the one above, the replay's hot path without a fresh
+        // bias paid 5–20 instructions per sample more, by callgrind.)
+        if let (Some(b), true) = (bias, mean_max < self.config.gyr_norm_max_rad_s) {
+            let mut e2 = 0.0;
+            for i in 0..3 {
+                let m = self.gyr_mean_rad_s[i];
+                if gyr[i].is_finite() && m.is_finite() {
+                    let d = m - if b[i].is_finite() { b[i] } else { 0.0 };
+                    e2 += d * d;
+                }
+            }
+            if e2 > mean_max * mean_max {
+                return Check::Broken(RestViolation::GyroMeanOffBias);
+            }
         }
         let mut d2 = 0.0;
         for i in 0..3 {
