@@ -1156,10 +1156,7 @@ impl Feed for ImuIoFeed {
                                     f32::NAN
                                 }
                             });
-                            lines.push(format!(
-                                "{name}: bias [{:+.3}, {:+.3}, {:+.3}] °/s from {} samples",
-                                b[0], b[1], b[2], c.samples
-                            ));
+                            lines.push(rest_summary_line(&name, &c));
                             let mut sc = SensorCalibration::from_pipeline(&p.calibration());
                             sc.rest_samples = Some(c.samples);
                             self.bias_lines.insert(
@@ -1346,6 +1343,28 @@ impl Feed for ImuIoFeed {
     }
 }
 
+/// The calibration result's line for a sensor's accepted rest calibration: its bias, from how
+/// many samples, and the isolated outliers the calibrator left out (if any).
+fn rest_summary_line(name: &str, c: &imu_core::rest::StaticCalibration) -> String {
+    let b = c.gyr_bias_rad_s.map(|v| {
+        if v.is_finite() {
+            v.to_degrees()
+        } else {
+            f32::NAN
+        }
+    });
+    let outliers: u32 = c.gyr_outliers.iter().chain(&c.acc_outliers).sum();
+    let left_out = if outliers > 0 {
+        format!(" ({outliers} isolated outlier reading(s) left out)")
+    } else {
+        String::new()
+    };
+    format!(
+        "{name}: bias [{:+.3}, {:+.3}, {:+.3}] °/s from {} samples{left_out}",
+        b[0], b[1], b[2], c.samples
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1426,5 +1445,34 @@ mod tests {
             let cfg = session.tracker().unwrap().config();
             assert_eq!(cfg.fusion_mag_heading, on);
         }
+    }
+
+    #[test]
+    fn rest_summary_names_the_outliers_left_out() {
+        let deg = std::f32::consts::PI / 180.0;
+        let mut c = imu_core::rest::StaticCalibration {
+            gyr_bias_rad_s: [0.5 * deg, -0.25 * deg, f32::NAN],
+            gyr_var_rad2_s2: [1e-6; 3],
+            gyr_spread_rad_s: [1e-3; 3],
+            gyr_drift_rad_s: [0.0; 3],
+            acc_mean_m_s2: [0.0, 0.0, 9.81],
+            acc_var_m2_s4: [1e-4; 3],
+            acc_spread_m_s2: [0.01; 3],
+            acc_drift_m_s2: [0.0; 3],
+            samples: 200,
+            gyr_outliers: [0; 3],
+            acc_outliers: [0; 3],
+            duration_s: 2.0,
+        };
+        assert_eq!(
+            rest_summary_line("s1", &c),
+            "s1: bias [+0.500, -0.250, NaN] °/s from 200 samples"
+        );
+        c.gyr_outliers = [2, 0, 0];
+        c.acc_outliers = [0, 0, 1];
+        assert_eq!(
+            rest_summary_line("s1", &c),
+            "s1: bias [+0.500, -0.250, NaN] °/s from 200 samples (3 isolated outlier reading(s) left out)"
+        );
     }
 }
