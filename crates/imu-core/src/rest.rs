@@ -953,6 +953,13 @@ pub struct StaticCalibration {
     pub duration_s: f32,
 }
 
+impl StaticCalibration {
+    /// Isolated outliers left out of the statistics, every axis of both sensors.
+    pub fn outliers(&self) -> u32 {
+        self.gyr_outliers.iter().chain(&self.acc_outliers).sum()
+    }
+}
+
 /// Collects a (supposed) rest period; see the module doc.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StaticCalibrator {

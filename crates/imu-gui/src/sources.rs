@@ -1149,13 +1149,7 @@ impl Feed for ImuIoFeed {
                     match p.finish_calibration(&criteria) {
                         Some(Ok(c)) => {
                             accepted += 1;
-                            let b = c.gyr_bias_rad_s.map(|v| {
-                                if v.is_finite() {
-                                    v.to_degrees()
-                                } else {
-                                    f32::NAN
-                                }
-                            });
+                            let b = c.gyr_bias_rad_s.map(f32::to_degrees);
                             lines.push(rest_summary_line(&name, &c));
                             let mut sc = SensorCalibration::from_pipeline(&p.calibration());
                             sc.rest_samples = Some(c.samples);
@@ -1346,14 +1340,8 @@ impl Feed for ImuIoFeed {
 /// The calibration result's line for a sensor's accepted rest calibration: its bias, from how
 /// many samples, and the isolated outliers the calibrator left out (if any).
 fn rest_summary_line(name: &str, c: &imu_core::rest::StaticCalibration) -> String {
-    let b = c.gyr_bias_rad_s.map(|v| {
-        if v.is_finite() {
-            v.to_degrees()
-        } else {
-            f32::NAN
-        }
-    });
-    let outliers: u32 = c.gyr_outliers.iter().chain(&c.acc_outliers).sum();
+    let b = c.gyr_bias_rad_s.map(f32::to_degrees);
+    let outliers = c.outliers();
     let left_out = if outliers > 0 {
         format!(" ({outliers} isolated outlier reading(s) left out)")
     } else {

@@ -203,7 +203,7 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
                         a.input.display(),
                     )
                 })?;
-                let outliers: u32 = sc.gyr_outliers.iter().chain(&sc.acc_outliers).sum();
+                let outliers = sc.outliers();
                 if outliers > 0 {
                     eprintln!(
                         "sensor '{name}': {outliers} isolated outlier reading(s) left out of the rest statistics (gyro x y z {:?}, accelerometer x y z {:?})",
