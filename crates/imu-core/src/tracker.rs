@@ -286,6 +286,11 @@ pub struct TrackerConfig {
     /// Source of root segments' world orientation.
     pub root_source: RootSource,
     /// Parameters of every sensor's orientation filter (used where a method or root needs it).
+    /// The default is [`OriParams::default`] with
+    /// [`rest_needs_input_flag`](OriParams::rest_needs_input_flag) on: the filter is at rest
+    /// only when the pipeline's rest detector says so too. Turn it off when the samples do not
+    /// come from [`crate::pipeline`] (nothing else sets [`SampleFlags::AT_REST`]), or the
+    /// filters never rest and never learn a bias at rest.
     pub filter: OriParams,
     /// A sample step longer than this (s) is a gap: not integrated, flagged.
     pub max_gap_s: f32,
@@ -331,7 +336,10 @@ impl Default for TrackerConfig {
             integration: Integration::Heun,
             start: StartPose::Gravity { gate: 0.05 },
             root_source: RootSource::Auto,
-            filter: OriParams::default(),
+            filter: OriParams {
+                rest_needs_input_flag: true,
+                ..OriParams::default()
+            },
             max_gap_s: 0.25,
             euler_singular_margin_rad: 1.0_f32.to_radians(),
             start_timeout_s: 1.0,

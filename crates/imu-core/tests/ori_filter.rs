@@ -616,3 +616,91 @@ fn a_two_axis_gyro_keeps_the_inclination_in_motion() {
     let worst = max_over(&steps, &incl, 10.0, 70.0);
     assert!(worst < 1.0, "inclination error in motion {worst}°");
 }
+
+#[test]
+fn behind_the_pipeline_a_slow_start_of_motion_is_not_rest() {
+    // 4 s still, then a turn about a tilted axis whose rate ramps up over 3 s to 1.5 °/s, then
+    // faster. The pipeline's detector ends its rest when gravity's direction has turned by 1°
+    // (about 1.1 s into the ramp); the filter's own test (each reading within 2 °/s of its
+    // low-pass) still takes the ramp for rest, and its rest update pulls the bias toward the
+    // low-passed rate.
+    let ramp = |t: f64| -> [f64; 3] {
+        let r = if t < 4.0 {
+            0.0
+        } else if t < 7.0 {
+            1.5f64.to_radians() * (t - 4.0) / 3.0
+        } else {
+            0.3 * (t - 7.0).min(1.0)
+        };
+        [0.8 * r, 0.6 * r, 0.0]
+    };
+    let sim = Sim {
+        with_mag: false,
+        ..Sim::default()
+    };
+    let mut steps = simulate(&sim, 9.0, ramp, none, none);
+    // The flag as the pipeline's detector sets it: after 1.5 s of stillness, until 4.0 s + the
+    // time the tilt takes to reach 1° (0.5 · 1.5 °/s / 3 s · t² = 1° at t ≈ 2 s; 1.1 s for a
+    // margin on the side of the filter's own test).
+    for s in &mut steps {
+        let t = t_of(s);
+        if (1.5..5.1).contains(&t) {
+            s.sample.flags.insert(SampleFlags::AT_REST);
+        }
+    }
+    let bias_at_8s = |needs_flag: bool| -> (f64, bool) {
+        let params = OriParams {
+            rest_needs_input_flag: needs_flag,
+            ..OriParams::six_d()
+        };
+        let outs = run(params, &steps);
+        let k = steps.iter().position(|s| t_of(s) >= 8.0).unwrap();
+        let b = outs[k].bias_rad_s;
+        let norm = (b.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>()).sqrt();
+        let rested_in_ramp = steps
+            .iter()
+            .zip(&outs)
+            .any(|(s, o)| (5.2..7.0).contains(&t_of(s)) && o.at_rest);
+        (norm.to_degrees(), rested_in_ramp)
+    };
+    let (own, own_rested) = bias_at_8s(false);
+    let (both, both_rested) = bias_at_8s(true);
+    eprintln!("bias at 8 s: own test {own:.3} °/s, with the flag {both:.3} °/s");
+    assert!(
+        own > 0.2 && own_rested,
+        "the filter's own test alone should take the ramp for rest: bias {own:.3} °/s (with the flag {both:.3})"
+    );
+    assert!(
+        both < 0.1 && both < own / 4.0 && !both_rested,
+        "with the pipeline's flag: bias {both:.3} °/s, rest in the ramp: {both_rested}"
+    );
+}
+
+#[test]
+fn a_filter_that_needs_the_flag_does_not_rest_without_it() {
+    let sim = Sim {
+        with_mag: false,
+        gyr_bias: [0.01, 0.0, 0.0],
+        ..Sim::default()
+    };
+    let mut steps = simulate(&sim, 6.0, none, none, none);
+    let params = OriParams {
+        rest_needs_input_flag: true,
+        ..OriParams::six_d()
+    };
+    let outs = run(params, &steps);
+    assert!(outs.iter().all(|o| !o.at_rest), "no flag, no rest");
+    for s in &mut steps {
+        if t_of(s) >= 1.5 {
+            s.sample.flags.insert(SampleFlags::AT_REST);
+        }
+    }
+    let outs = run(params, &steps);
+    let last = outs.last().unwrap();
+    assert!(last.at_rest, "with the flag the filter rests");
+    assert!(
+        (f64::from(last.bias_rad_s[0]) - 0.01).abs().to_degrees() < 0.03,
+        "and learns the bias: {:?}",
+        last.bias_rad_s
+    );
+}

@@ -80,3 +80,20 @@ fn a_start_rest_with_a_spike_pair_still_calibrates() {
         assert!(r.rmse_deg < 3.0, "{m:?}: {r:?}");
     }
 }
+
+#[test]
+fn the_slow_start_of_a_motion_is_not_learnt_as_bias() {
+    // imu9-random seed 6: the gimbal starts from rest at under 1.5 °/s for about a second. The
+    // orientation filter's own rest test took that for rest, and its rest bias update moved the
+    // bias by 0.3 °/s in one block (best 2.25° RMSE, worse than the thesis's 1.60°); behind the
+    // pipeline the filter rests only when the pipeline's detector agrees (0.72°).
+    let sc = Scenario::by_name("imu9-random", 6).unwrap();
+    let best = evaluate(&sc, 6, Method::Best).unwrap();
+    let thesis = evaluate(&sc, 6, Method::Thesis).unwrap();
+    assert!(
+        best.rmse_deg < 1.2 && best.rmse_deg < thesis.rmse_deg,
+        "best {:.3}°, thesis {:.3}°",
+        best.rmse_deg,
+        thesis.rmse_deg
+    );
+}

@@ -449,7 +449,10 @@ impl OriState {
 /// inclination after a gyro saturation or a gap instead of waiting for the slow low-pass to forget
 /// the corrupted past, and weighs the motion bias measurement by the rotation rate: gyro scale
 /// and misalignment errors (`gyr_scale_sigma`, 0.2 % by default) make fast rotations look like
-/// bias, which VQF would learn and then carry into the heading once the sensor turns.
+/// bias, which VQF would learn and then carry into the heading once the sensor turns. Behind
+/// [`crate::pipeline`] (the tracker's filters) it rests only when the pipeline's stricter rest
+/// detector agrees ([`OriParams::rest_needs_input_flag`]): VQF's own test takes the slow first
+/// second of a motion for rest and learns its rate as bias.
 ///
 /// Recovery after a gyro saturation: the gravity reference is rebuilt from the samples after the
 /// saturation ends (a running mean that turns into the usual low-pass after `tau_acc_s`), and the
@@ -688,7 +691,8 @@ impl OriFilter {
                 if present[1] { gyr[1] } else { 0.0 },
                 if present[2] { gyr[2] } else { 0.0 },
             ];
-            self.rest_step(&g, acc, dt_s);
+            let input_at_rest = sample.flags.contains(SampleFlags::AT_REST);
+            self.rest_step(&g, acc, dt_s, input_at_rest);
         } else if dt_s > 0.0 && (!gyr_usable || !acc_ok) {
             self.state.rest_t_s = 0.0;
             self.state.at_rest = false;
@@ -825,7 +829,9 @@ impl OriFilter {
         }
     }
 
-    fn rest_step(&mut self, gyr: &[f32; 3], acc: &[f32; 3], dt_s: f32) {
+    /// The filter's own rest test on one sample; `input_at_rest`: the sample's `AT_REST` flag
+    /// (a veto with [`OriParams::rest_needs_input_flag`]; the own count runs on regardless).
+    fn rest_step(&mut self, gyr: &[f32; 3], acc: &[f32; 3], dt_s: f32, input_at_rest: bool) {
         let p = &self.params;
         let s = &mut self.state;
         let tau = p.rest_filter_tau_s;
@@ -848,6 +854,9 @@ impl OriFilter {
             if s.rest_t_s >= p.rest_min_s {
                 s.at_rest = true;
             }
+        }
+        if p.rest_needs_input_flag && !input_at_rest {
+            s.at_rest = false;
         }
     }
 

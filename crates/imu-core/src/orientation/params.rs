@@ -49,6 +49,18 @@ pub struct OriParams {
     pub rest_filter_tau_s: f32,
     /// Rest detection: the conditions must hold this long (s) before rest is declared.
     pub rest_min_s: f32,
+    /// Rest also needs the input sample's [`SampleFlags::AT_REST`](crate::SampleFlags::AT_REST):
+    /// for a filter behind [`crate::pipeline`], whose [`RestDetector`](crate::rest::RestDetector)
+    /// also bounds the turn of gravity's direction over the still period and the distance of
+    /// the mean rate from a bias measured in this run. The filter's own test (each reading
+    /// near its 0.5 s low-pass) takes the slow first second of a motion for rest, and its rest
+    /// bias update trusts that low-passed rate to `bias_sigma_rest_rad_s`: one such block, at
+    /// rates of 1 °/s, moved the bias by 0.3 °/s for the rest of the run (`imu-cli eval
+    /// --scenario imu9-random --seed 6`: 2.25° RMSE with the filter's test alone, 0.72° with
+    /// both). Off by default — a filter fed samples that never carry the flag would never
+    /// rest; [`TrackerConfig::default`](crate::tracker::TrackerConfig) turns it on, since the
+    /// tracker's samples are the pipeline's.
+    pub rest_needs_input_flag: bool,
     /// Flag an external acceleration when the specific force rotated into the world frame differs
     /// from gravity by more than this (m/s²). Informational: the low-pass in the almost-inertial
     /// frame is what rejects external accelerations.
@@ -125,6 +137,7 @@ impl Default for OriParams {
             rest_th_acc_m_s2: 0.5,
             rest_filter_tau_s: 0.5,
             rest_min_s: 1.5,
+            rest_needs_input_flag: false,
             acc_dist_th_m_s2: 1.5,
             mag_current_tau_s: 0.05,
             mag_ref_tau_s: 20.0,
