@@ -530,3 +530,32 @@ fn replay_scores_a_simulated_mcaps_ground_truth_as_the_csvs() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_replayed_lone_module_learns_its_residual_bias_in_a_short_start_rest() {
+    // imu9-tumble seed 4, no calibration: a 3 s start rest, then a minute of tumbling. The
+    // pipeline removes the bias beyond 1 °/s once its detector declares rest (after 1.5 s) and
+    // leaves the rest to the module's orientation filter; counting its own 1.5 s after that,
+    // the filter never rested and learnt its ~1 °/s per axis in motion over the minute
+    // (orientation total RMSE 2.92°, inclination 1.85°). Resting with the pipeline: 0.86°.
+    let dir = tmp("lone-short-rest");
+    let csv = dir.join("tumble4.csv");
+    let est = dir.join("tumble4-est.csv");
+    ok(&[
+        "simulate",
+        "--scenario",
+        "imu9-tumble",
+        "--seed",
+        "4",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let stdout = common::replay_to(&csv, &est, &[]);
+    let rows = error_rows(&stdout);
+    let total = rows
+        .iter()
+        .find(|(q, _)| q == "imu total")
+        .unwrap_or_else(|| panic!("no total row:\n{stdout}"))
+        .1;
+    assert!(total < 1.5, "imu total RMSE {total}°\n{stdout}");
+}

@@ -704,3 +704,56 @@ fn a_filter_that_needs_the_flag_does_not_rest_without_it() {
         last.bias_rad_s
     );
 }
+
+#[test]
+fn behind_the_pipeline_the_filter_rests_as_soon_as_the_pipeline_does() {
+    // A 3 s start rest as a pipeline without a calibration delivers it: for the first 1.5 s the
+    // whole bias, 2.8 °/s on x (beyond the filter's clip, so its own test says "moving"); from
+    // then on, with `AT_REST`, the part the pipeline leaves to the filter, 0.6 °/s; motion
+    // from 3 s. Counting its own 1.5 s after the rate came under the clip, the filter would
+    // not have rested before the motion and would learn the residual in motion only.
+    let sim = Sim {
+        with_mag: false,
+        ..Sim::default()
+    };
+    let mut steps = simulate(
+        &sim,
+        6.0,
+        |t| {
+            if t < 3.0 {
+                [0.0; 3]
+            } else {
+                rich_motion(0.4)(t)
+            }
+        },
+        none,
+        none,
+    );
+    for s in &mut steps {
+        let t = t_of(s);
+        let bias = if t < 1.5 { 2.8f32 } else { 0.6 };
+        s.sample.gyr_rad_s[0] += bias.to_radians();
+        if (1.5..3.0).contains(&t) {
+            s.sample.flags.insert(SampleFlags::AT_REST);
+        }
+    }
+    let params = OriParams {
+        rest_needs_input_flag: true,
+        ..OriParams::six_d()
+    };
+    let outs = run(params, &steps);
+    let k = steps.iter().position(|s| t_of(s) >= 3.0).unwrap();
+    assert!(
+        outs[k - 1].at_rest,
+        "at rest by the end of the pipeline's rest"
+    );
+    let b_dps: Vec<f64> = outs[k]
+        .bias_rad_s
+        .iter()
+        .map(|b| f64::from(*b).to_degrees())
+        .collect();
+    assert!(
+        (b_dps[0] - 0.6).abs() < 0.05 && b_dps[1].abs() < 0.05 && b_dps[2].abs() < 0.05,
+        "bias at the end of the rest: {b_dps:?} °/s (0.6, 0, 0 wanted)"
+    );
+}

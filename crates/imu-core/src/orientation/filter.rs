@@ -277,6 +277,8 @@ struct OriState {
     /// (every output reports it; written only with `bias_p`, by `set_bias_p`).
     bias_sigma_rad_s: f32,
     rest_gyr_lp: Lp2<3>,
+    /// The previous sample's `AT_REST` input flag (with `rest_needs_input_flag`).
+    input_rest_prev: bool,
     rest_acc_lp: Lp2<3>,
     rest_gyr_lp_last: [f32; 3],
     rest_t_s: f32,
@@ -416,6 +418,7 @@ impl OriState {
             bias_p,
             bias_sigma_rad_s: bias_sigma(&bias_p),
             rest_gyr_lp: Lp2::new(),
+            input_rest_prev: false,
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
             rest_t_s: 0.0,
@@ -450,9 +453,9 @@ impl OriState {
 /// the corrupted past, and weighs the motion bias measurement by the rotation rate: gyro scale
 /// and misalignment errors (`gyr_scale_sigma`, 0.2 % by default) make fast rotations look like
 /// bias, which VQF would learn and then carry into the heading once the sensor turns. Behind
-/// [`crate::pipeline`] (the tracker's filters) it rests only when the pipeline's stricter rest
-/// detector agrees ([`OriParams::rest_needs_input_flag`]): VQF's own test takes the slow first
-/// second of a motion for rest and learns its rate as bias.
+/// [`crate::pipeline`] (the tracker's filters) it rests when the pipeline's stricter rest
+/// detector says so and its own test does not object ([`OriParams::rest_needs_input_flag`]):
+/// VQF's own test takes the slow first second of a motion for rest and learns its rate as bias.
 ///
 /// Recovery after a gyro saturation: the gravity reference is rebuilt from the samples after the
 /// saturation ends (a running mean that turns into the usual low-pass after `tau_acc_s`), and the
@@ -829,12 +832,21 @@ impl OriFilter {
         }
     }
 
-    /// The filter's own rest test on one sample; `input_at_rest`: the sample's `AT_REST` flag
-    /// (a veto with [`OriParams::rest_needs_input_flag`]; the own count runs on regardless).
+    /// The rest test on one sample; `input_at_rest`: the sample's `AT_REST` flag, which with
+    /// [`OriParams::rest_needs_input_flag`] decides together with this sample's own test.
     fn rest_step(&mut self, gyr: &[f32; 3], acc: &[f32; 3], dt_s: f32, input_at_rest: bool) {
         let p = &self.params;
         let s = &mut self.state;
         let tau = p.rest_filter_tau_s;
+        if p.rest_needs_input_flag {
+            // The pipeline's rest begins: it starts removing its own bias estimate now (a step
+            // in this filter's input), so the rate's low-pass — the rest bias measurement —
+            // starts again from the readings that follow.
+            if input_at_rest && !s.input_rest_prev {
+                s.rest_gyr_lp.reset();
+            }
+            s.input_rest_prev = input_at_rest;
+        }
         let glp = s.rest_gyr_lp.update(gyr, dt_s, tau);
         s.rest_gyr_lp_last = glp;
         let alp = s.rest_acc_lp.update(acc, dt_s, tau);
@@ -855,8 +867,12 @@ impl OriFilter {
                 s.at_rest = true;
             }
         }
-        if p.rest_needs_input_flag && !input_at_rest {
-            s.at_rest = false;
+        if p.rest_needs_input_flag {
+            // The pipeline's detector has required its stillness for `min_duration_s` already;
+            // counting `rest_min_s` again on top made a 3 s start rest too short for the filter
+            // to rest at all (its own count could start only once the pipeline's bias removal
+            // had brought the rate under the clip).
+            s.at_rest = input_at_rest && !moving;
         }
     }
 
@@ -922,6 +938,11 @@ impl OriFilter {
             }
         }
         s.set_bias_p(grown);
+        if s.at_rest && p.rest_needs_input_flag && s.rest_gyr_lp.t_s < p.rest_filter_tau_s {
+            // The restarted low-pass is still a mean of a few readings (noisier than the rest
+            // measurement noise says): wait for one time constant of them.
+            return false;
+        }
         let (e, h, wdiag) = if s.at_rest && p.rest_bias_est {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;

@@ -49,17 +49,26 @@ pub struct OriParams {
     pub rest_filter_tau_s: f32,
     /// Rest detection: the conditions must hold this long (s) before rest is declared.
     pub rest_min_s: f32,
-    /// Rest also needs the input sample's [`SampleFlags::AT_REST`](crate::SampleFlags::AT_REST):
+    /// Rest is the input sample's [`SampleFlags::AT_REST`](crate::SampleFlags::AT_REST) —
     /// for a filter behind [`crate::pipeline`], whose [`RestDetector`](crate::rest::RestDetector)
     /// also bounds the turn of gravity's direction over the still period and the distance of
-    /// the mean rate from a bias measured in this run. The filter's own test (each reading
-    /// near its 0.5 s low-pass) takes the slow first second of a motion for rest, and its rest
-    /// bias update trusts that low-passed rate to `bias_sigma_rest_rad_s`: one such block, at
-    /// rates of 1 °/s, moved the bias by 0.3 °/s for the rest of the run (`imu-cli eval
+    /// the mean rate from a bias measured in this run — with this sample's own test (reading
+    /// near its low-pass, low-pass within `bias_clip_rad_s`) as a veto, and without counting
+    /// `rest_min_s` again (the pipeline's detector has its own minimum). The rate's low-pass
+    /// starts again when the input's rest begins (the pipeline starts removing its bias
+    /// estimate then, a step in this filter's input) and the rest bias update waits one
+    /// `rest_filter_tau_s` for it.
+    ///
+    /// Why: the filter's own test takes the slow first second of a motion for rest, and its
+    /// rest bias update trusts the low-passed rate to `bias_sigma_rest_rad_s`: one such block,
+    /// at rates of 1 °/s, moved the bias by 0.3 °/s for the rest of the run (`imu-cli eval
     /// --scenario imu9-random --seed 6`: 2.25° RMSE with the filter's test alone, 0.72° with
-    /// both). Off by default — a filter fed samples that never carry the flag would never
-    /// rest; [`TrackerConfig::default`](crate::tracker::TrackerConfig) turns it on, since the
-    /// tracker's samples are the pipeline's.
+    /// the pipeline's flag). And counting its own 1.5 s after the pipeline's, the filter never
+    /// rested in a 3 s start rest whose bias the pipeline removes only once it declares rest:
+    /// a replay of `imu9-tumble` seed 4 learnt its 1 °/s residual bias in motion over a minute
+    /// (orientation RMSE 2.9°, 0.86° now). Off by default — a filter fed samples that never
+    /// carry the flag would never rest; [`TrackerConfig::default`](crate::tracker::TrackerConfig)
+    /// turns it on, since the tracker's samples are the pipeline's.
     pub rest_needs_input_flag: bool,
     /// Flag an external acceleration when the specific force rotated into the world frame differs
     /// from gravity by more than this (m/s²). Informational: the low-pass in the almost-inertial
