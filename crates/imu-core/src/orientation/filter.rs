@@ -938,12 +938,13 @@ impl OriFilter {
             }
         }
         s.set_bias_p(grown);
-        if s.at_rest && p.rest_needs_input_flag && s.rest_gyr_lp.t_s < p.rest_filter_tau_s {
-            // The restarted low-pass is still a mean of a few readings (noisier than the rest
-            // measurement noise says): wait for one time constant of them.
-            return false;
-        }
-        let (e, h, wdiag) = if s.at_rest && p.rest_bias_est {
+        // Behind the pipeline the rest low-pass restarts with each rest: until it has one time
+        // constant of readings it is a mean of a few (noisier than the rest measurement noise
+        // says), and at rest there is no update.
+        let rest_update = s.at_rest
+            && p.rest_bias_est
+            && !(p.rest_needs_input_flag && s.rest_gyr_lp.t_s < p.rest_filter_tau_s);
+        let (e, h, wdiag) = if rest_update {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;
             let g = s.rest_gyr_lp_last;
