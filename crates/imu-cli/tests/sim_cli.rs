@@ -410,24 +410,7 @@ fn a_lone_sensor_with_a_large_gyro_bias_is_tracked() {
     // orientation filter learns by itself (2 °/s per axis). Its pipeline learns the bias in the
     // start rest and removes the part beyond 1 °/s (BiasTracking::FirstRest); the filter learns
     // the rest. Measured: 6.4° total RMSE, 28.5° with the pipeline's tracking off (as it was).
-    let dir = tmp("large-bias");
-    let (csv, est) = (dir.join("i9.csv"), dir.join("est.csv"));
-    ok(&[
-        "simulate",
-        "--scenario",
-        "imu9-random",
-        "--seed",
-        "6",
-        "--out",
-        csv.to_str().unwrap(),
-    ]);
-    let stdout = common::replay_to(&csv, &est, &[]);
-    let rows = error_rows(&stdout);
-    let total = rows
-        .iter()
-        .find(|(q, _)| q == "imu total")
-        .map(|(_, v)| *v)
-        .unwrap_or_else(|| panic!("no total row in:\n{stdout}"));
+    let (total, stdout) = replayed_lone_total("large-bias", "imu9-random", 6);
     assert!(total < 10.0, "total RMSE {total}°\n{stdout}");
     // A 9-axis module is scored as it is: its heading has the magnetometer's reference.
     assert!(!stdout.contains("no magnetometer"), "{stdout}");
@@ -538,24 +521,31 @@ fn a_replayed_lone_module_learns_its_residual_bias_in_a_short_start_rest() {
     // leaves the rest to the module's orientation filter; counting its own 1.5 s after that,
     // the filter never rested and learnt its ~1 °/s per axis in motion over the minute
     // (orientation total RMSE 2.92°, inclination 1.85°). Resting with the pipeline: 0.86°.
-    let dir = tmp("lone-short-rest");
-    let csv = dir.join("tumble4.csv");
-    let est = dir.join("tumble4-est.csv");
+    let (total, stdout) = replayed_lone_total("lone-short-rest", "imu9-tumble", 4);
+    assert!(total < 1.5, "imu total RMSE {total}°\n{stdout}");
+}
+
+/// Simulates `scenario` (one module, `imu`) with `seed` as imu-csv in a fresh `tmp(dir)`,
+/// replays it without a chain or calibration and returns the error table's `imu total` RMSE (°)
+/// with replay's stdout.
+fn replayed_lone_total(dir: &str, scenario: &str, seed: u32) -> (f64, String) {
+    let dir = tmp(dir);
+    let (csv, est) = (dir.join("sim.csv"), dir.join("est.csv"));
+    let seed = seed.to_string();
     ok(&[
         "simulate",
         "--scenario",
-        "imu9-tumble",
+        scenario,
         "--seed",
-        "4",
+        &seed,
         "--out",
         csv.to_str().unwrap(),
     ]);
     let stdout = common::replay_to(&csv, &est, &[]);
-    let rows = error_rows(&stdout);
-    let total = rows
+    let total = error_rows(&stdout)
         .iter()
         .find(|(q, _)| q == "imu total")
-        .unwrap_or_else(|| panic!("no total row:\n{stdout}"))
-        .1;
-    assert!(total < 1.5, "imu total RMSE {total}°\n{stdout}");
+        .map(|(_, v)| *v)
+        .unwrap_or_else(|| panic!("no total row in:\n{stdout}"));
+    (total, stdout)
 }
