@@ -287,10 +287,9 @@ pub struct TrackerConfig {
     pub root_source: RootSource,
     /// Parameters of every sensor's orientation filter (used where a method or root needs it).
     /// The default is [`OriParams::default`] with
-    /// [`rest_needs_input_flag`](OriParams::rest_needs_input_flag) on: the filter is at rest
-    /// only when the pipeline's rest detector says so too. Turn it off when the samples do not
-    /// come from [`crate::pipeline`] (nothing else sets [`SampleFlags::AT_REST`]), or the
-    /// filters never rest and never learn a bias at rest.
+    /// [`rest_follows_input_flag`](OriParams::rest_follows_input_flag) on: once the samples
+    /// carry [`SampleFlags::AT_REST`] (from [`crate::pipeline`]'s rest detector), a filter rests
+    /// with that detector; samples that never carry it leave the filters their own rest test.
     pub filter: OriParams,
     /// A sample step longer than this (s) is a gap: not integrated, flagged.
     pub max_gap_s: f32,
@@ -337,7 +336,7 @@ impl Default for TrackerConfig {
             start: StartPose::Gravity { gate: 0.05 },
             root_source: RootSource::Auto,
             filter: OriParams {
-                rest_needs_input_flag: true,
+                rest_follows_input_flag: true,
                 ..OriParams::default()
             },
             max_gap_s: 0.25,

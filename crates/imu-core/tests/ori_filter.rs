@@ -650,7 +650,7 @@ fn behind_the_pipeline_a_slow_start_of_motion_is_not_rest() {
     }
     let bias_at_8s = |needs_flag: bool| -> (f64, bool) {
         let params = OriParams {
-            rest_needs_input_flag: needs_flag,
+            rest_follows_input_flag: needs_flag,
             ..OriParams::six_d()
         };
         let outs = run(params, &steps);
@@ -677,31 +677,44 @@ fn behind_the_pipeline_a_slow_start_of_motion_is_not_rest() {
 }
 
 #[test]
-fn a_filter_that_needs_the_flag_does_not_rest_without_it() {
+fn a_filter_that_follows_the_flag_keeps_its_own_test_until_a_flag_arrives() {
     let sim = Sim {
         with_mag: false,
         gyr_bias: [0.01, 0.0, 0.0],
         ..Sim::default()
     };
     let mut steps = simulate(&sim, 6.0, none, none, none);
-    let params = OriParams {
-        rest_needs_input_flag: true,
+    let follow = OriParams {
+        rest_follows_input_flag: true,
         ..OriParams::six_d()
     };
-    let outs = run(params, &steps);
-    assert!(outs.iter().all(|o| !o.at_rest), "no flag, no rest");
+    // Samples that never carry the flag (no rest detector upstream): exactly the filter
+    // without the option, which rests by its own test.
+    let with = run(follow, &steps);
+    let without = run(OriParams::six_d(), &steps);
+    for (a, b) in with.iter().zip(&without) {
+        assert_eq!(
+            (a.quat, a.bias_rad_s, a.at_rest),
+            (b.quat, b.bias_rad_s, b.at_rest)
+        );
+    }
+    assert!(with.last().unwrap().at_rest);
+    // The flag from 2 s to 4 s: from its first appearance the filter follows it, and ends its
+    // rest with it although its own test would go on.
     for s in &mut steps {
-        if t_of(s) >= 1.5 {
+        if (2.0..4.0).contains(&t_of(s)) {
             s.sample.flags.insert(SampleFlags::AT_REST);
         }
     }
-    let outs = run(params, &steps);
-    let last = outs.last().unwrap();
-    assert!(last.at_rest, "with the flag the filter rests");
+    let outs = run(follow, &steps);
+    let at = |t: f64| &outs[steps.iter().position(|s| t_of(s) >= t).unwrap()];
+    assert!(at(1.9).at_rest, "before any flag: the own test");
+    assert!(at(3.9).at_rest, "with the flag");
+    assert!(!at(5.0).at_rest && without[500].at_rest, "after the flag");
     assert!(
-        (f64::from(last.bias_rad_s[0]) - 0.01).abs().to_degrees() < 0.03,
-        "and learns the bias: {:?}",
-        last.bias_rad_s
+        (f64::from(at(3.9).bias_rad_s[0]) - 0.01).abs().to_degrees() < 0.03,
+        "the bias learnt at rest: {:?}",
+        at(3.9).bias_rad_s
     );
 }
 
@@ -738,7 +751,7 @@ fn behind_the_pipeline_the_filter_rests_as_soon_as_the_pipeline_does() {
         }
     }
     let params = OriParams {
-        rest_needs_input_flag: true,
+        rest_follows_input_flag: true,
         ..OriParams::six_d()
     };
     let outs = run(params, &steps);

@@ -277,8 +277,11 @@ struct OriState {
     /// (every output reports it; written only with `bias_p`, by `set_bias_p`).
     bias_sigma_rad_s: f32,
     rest_gyr_lp: Lp2<3>,
-    /// The previous sample's `AT_REST` input flag (with `rest_needs_input_flag`).
+    /// The previous sample's `AT_REST` input flag (with `rest_follows_input_flag`).
     input_rest_prev: bool,
+    /// Whether an input sample has carried `AT_REST` yet (with `rest_follows_input_flag`, the
+    /// filter follows the flag from then on).
+    input_flag_seen: bool,
     rest_acc_lp: Lp2<3>,
     rest_gyr_lp_last: [f32; 3],
     rest_t_s: f32,
@@ -419,6 +422,7 @@ impl OriState {
             bias_sigma_rad_s: bias_sigma(&bias_p),
             rest_gyr_lp: Lp2::new(),
             input_rest_prev: false,
+            input_flag_seen: false,
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
             rest_t_s: 0.0,
@@ -454,7 +458,7 @@ impl OriState {
 /// and misalignment errors (`gyr_scale_sigma`, 0.2 % by default) make fast rotations look like
 /// bias, which VQF would learn and then carry into the heading once the sensor turns. Behind
 /// [`crate::pipeline`] (the tracker's filters) it rests when the pipeline's stricter rest
-/// detector says so and its own test does not object ([`OriParams::rest_needs_input_flag`]):
+/// detector says so and its own test does not object ([`OriParams::rest_follows_input_flag`]):
 /// VQF's own test takes the slow first second of a motion for rest and learns its rate as bias.
 ///
 /// Recovery after a gyro saturation: the gravity reference is rebuilt from the samples after the
@@ -695,6 +699,7 @@ impl OriFilter {
                 if present[2] { gyr[2] } else { 0.0 },
             ];
             let input_at_rest = sample.flags.contains(SampleFlags::AT_REST);
+            self.state.input_flag_seen |= input_at_rest;
             self.rest_step(&g, acc, dt_s, input_at_rest);
         } else if dt_s > 0.0 && (!gyr_usable || !acc_ok) {
             self.state.rest_t_s = 0.0;
@@ -833,12 +838,14 @@ impl OriFilter {
     }
 
     /// The rest test on one sample; `input_at_rest`: the sample's `AT_REST` flag, which with
-    /// [`OriParams::rest_needs_input_flag`] decides together with this sample's own test.
+    /// [`OriParams::rest_follows_input_flag`] (once a sample has carried it) decides together
+    /// with this sample's own test.
     fn rest_step(&mut self, gyr: &[f32; 3], acc: &[f32; 3], dt_s: f32, input_at_rest: bool) {
         let p = &self.params;
         let s = &mut self.state;
         let tau = p.rest_filter_tau_s;
-        if p.rest_needs_input_flag {
+        let follow = p.rest_follows_input_flag && s.input_flag_seen;
+        if follow {
             // The pipeline's rest begins: it starts removing its own bias estimate now (a step
             // in this filter's input), so the rate's low-pass — the rest bias measurement —
             // starts again from the readings that follow.
@@ -867,7 +874,7 @@ impl OriFilter {
                 s.at_rest = true;
             }
         }
-        if p.rest_needs_input_flag {
+        if follow {
             // The pipeline's detector has required its stillness for `min_duration_s` already;
             // counting `rest_min_s` again on top made a 3 s start rest too short for the filter
             // to rest at all (its own count could start only once the pipeline's bias removal
@@ -943,7 +950,9 @@ impl OriFilter {
         // says), and at rest there is no update.
         let rest_update = s.at_rest
             && p.rest_bias_est
-            && !(p.rest_needs_input_flag && s.rest_gyr_lp.t_s < p.rest_filter_tau_s);
+            && !(p.rest_follows_input_flag
+                && s.input_flag_seen
+                && s.rest_gyr_lp.t_s < p.rest_filter_tau_s);
         let (e, h, wdiag) = if rest_update {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;

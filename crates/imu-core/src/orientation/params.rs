@@ -49,7 +49,9 @@ pub struct OriParams {
     pub rest_filter_tau_s: f32,
     /// Rest detection: the conditions must hold this long (s) before rest is declared.
     pub rest_min_s: f32,
-    /// Rest is the input sample's [`SampleFlags::AT_REST`](crate::SampleFlags::AT_REST) —
+    /// Once an input sample has carried [`SampleFlags::AT_REST`](crate::SampleFlags::AT_REST)
+    /// (a rest detector upstream: until then, and for inputs that never carry it, the filter's
+    /// own test decides alone), rest is that flag —
     /// for a filter behind [`crate::pipeline`], whose [`RestDetector`](crate::rest::RestDetector)
     /// also bounds the turn of gravity's direction over the still period and the distance of
     /// the mean rate from a bias measured in this run — with this sample's own test (reading
@@ -66,10 +68,10 @@ pub struct OriParams {
     /// the pipeline's flag). And counting its own 1.5 s after the pipeline's, the filter never
     /// rested in a 3 s start rest whose bias the pipeline removes only once it declares rest:
     /// a replay of `imu9-tumble` seed 4 learnt its 1 °/s residual bias in motion over a minute
-    /// (orientation RMSE 2.9°, 0.86° now). Off by default — a filter fed samples that never
-    /// carry the flag would never rest; [`TrackerConfig::default`](crate::tracker::TrackerConfig)
-    /// turns it on, since the tracker's samples are the pipeline's.
-    pub rest_needs_input_flag: bool,
+    /// (orientation RMSE 2.9°, 0.86° now). Off by default (the filter alone is VQF's design);
+    /// [`TrackerConfig::default`](crate::tracker::TrackerConfig) turns it on, since the
+    /// tracker's samples are normally the pipeline's.
+    pub rest_follows_input_flag: bool,
     /// Flag an external acceleration when the specific force rotated into the world frame differs
     /// from gravity by more than this (m/s²). Informational: the low-pass in the almost-inertial
     /// frame is what rejects external accelerations.
@@ -146,7 +148,7 @@ impl Default for OriParams {
             rest_th_acc_m_s2: 0.5,
             rest_filter_tau_s: 0.5,
             rest_min_s: 1.5,
-            rest_needs_input_flag: false,
+            rest_follows_input_flag: false,
             acc_dist_th_m_s2: 1.5,
             mag_current_tau_s: 0.05,
             mag_ref_tau_s: 20.0,
