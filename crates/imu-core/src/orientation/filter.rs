@@ -279,9 +279,9 @@ struct OriState {
     rest_gyr_lp: Lp2<3>,
     /// The previous sample's `AT_REST` input flag (with `rest_follows_input_flag`).
     input_rest_prev: bool,
-    /// Whether an input sample has carried `AT_REST` yet (with `rest_follows_input_flag`, the
-    /// filter follows the flag from then on).
-    input_flag_seen: bool,
+    /// Whether the filter follows the input's `AT_REST`: `rest_follows_input_flag` and a sample
+    /// has carried the flag (set once, read by the rest test and the rest bias update).
+    follow_input_rest: bool,
     rest_acc_lp: Lp2<3>,
     rest_gyr_lp_last: [f32; 3],
     rest_t_s: f32,
@@ -422,7 +422,7 @@ impl OriState {
             bias_sigma_rad_s: bias_sigma(&bias_p),
             rest_gyr_lp: Lp2::new(),
             input_rest_prev: false,
-            input_flag_seen: false,
+            follow_input_rest: false,
             rest_acc_lp: Lp2::new(),
             rest_gyr_lp_last: [0.0; 3],
             rest_t_s: 0.0,
@@ -699,7 +699,7 @@ impl OriFilter {
                 if present[2] { gyr[2] } else { 0.0 },
             ];
             let input_at_rest = sample.flags.contains(SampleFlags::AT_REST);
-            self.state.input_flag_seen |= input_at_rest;
+            self.state.follow_input_rest |= input_at_rest && p.rest_follows_input_flag;
             self.rest_step(&g, acc, dt_s, input_at_rest);
         } else if dt_s > 0.0 && (!gyr_usable || !acc_ok) {
             self.state.rest_t_s = 0.0;
@@ -844,7 +844,7 @@ impl OriFilter {
         let p = &self.params;
         let s = &mut self.state;
         let tau = p.rest_filter_tau_s;
-        let follow = p.rest_follows_input_flag && s.input_flag_seen;
+        let follow = s.follow_input_rest;
         if follow {
             // The pipeline's rest begins: it starts removing its own bias estimate now (a step
             // in this filter's input), so the rate's low-pass — the rest bias measurement —
@@ -950,9 +950,7 @@ impl OriFilter {
         // says), and at rest there is no update.
         let rest_update = s.at_rest
             && p.rest_bias_est
-            && !(p.rest_follows_input_flag
-                && s.input_flag_seen
-                && s.rest_gyr_lp.t_s < p.rest_filter_tau_s);
+            && !(s.follow_input_rest && s.rest_gyr_lp.t_s < p.rest_filter_tau_s);
         let (e, h, wdiag) = if rest_update {
             let pr = sq(p.bias_sigma_rest_rad_s / BIAS_UNIT_RAD_S);
             let wr = pr * pr / v + pr;
