@@ -1017,6 +1017,9 @@ impl Tracker {
         sample: &ImuSample,
     ) -> Result<SampleFlags, TrackerError> {
         self.check_sensor(sensor)?;
+        if let Some(flags) = self.update_lone_filter_root(sensor, sample) {
+            return Ok(flags);
+        }
         let mut flags = sample.flags;
         let dt_s = match self.sensors[sensor].last_t_us {
             Some(prev) if sample.t_us <= prev => {
@@ -1217,6 +1220,85 @@ impl Tracker {
             self.resettle_joints(sensor);
         }
         Ok(flags)
+    }
+
+    /// [`update`](Self::update)'s most common case on its own: a started, settled sensor alone
+    /// on its segment (a root without joints, not in a rigid group, identity mount, no gyro
+    /// correction) whose orientation is its filter's, with a complete gyro reading after a step
+    /// shorter than `max_gap_s`. Only the filter runs, and the state `update` keeps for such a
+    /// sensor is written the same way (the general path spends most of its time deciding that
+    /// nothing else applies: this saves the `io/replay` workload 78 instructions per
+    /// module-sample, callgrind). `None`: not that case (nothing changed), take the general
+    /// path. (`a_lone_roots_shortcut_keeps_what_the_general_path_keeps` holds the two equal.)
+    #[inline(always)]
+    fn update_lone_filter_root(
+        &mut self,
+        sensor: usize,
+        sample: &ImuSample,
+    ) -> Option<SampleFlags> {
+        let s = &self.sensors[sensor];
+        let prev = s.last_t_us?;
+        // Missing (NaN) axes count as 0 as in `update`; an infinite one (flagged there) is
+        // left to it.
+        let mut w = [0.0f32; 3];
+        let mut missing = 0u8;
+        let mut invalid = false;
+        for (i, (dst, &src)) in w.iter_mut().zip(sample.gyr_rad_s.iter()).enumerate() {
+            if src.is_finite() {
+                *dst = src;
+            } else {
+                missing |= 1 << i;
+                invalid |= !src.is_nan();
+            }
+        }
+        // The settling window's transitions without a rest (see `update`).
+        let settle = match s.settle {
+            Settle::Done => Settle::Done,
+            Settle::Pending if !sample.flags.contains(SampleFlags::AT_REST) => {
+                if !matches!(self.cfg.start, StartPose::Gravity { .. })
+                    || s.first_t_us
+                        .is_some_and(|f| (sample.t_us - f) as f32 * 1e-6 > self.cfg.settle_window_s)
+                {
+                    Settle::Done
+                } else {
+                    Settle::Pending
+                }
+            }
+            _ => return None,
+        };
+        let fast = sample.t_us > prev
+            && s.started
+            && s.filtered
+            && s.ori.is_some()
+            && s.correction.is_none()
+            && (self.mount_identity >> sensor) & 1 != 0
+            && self.rigid[sensor] == 0
+            && self.child_joints[sensor] == 0
+            && !invalid
+            && ((sample.t_us - prev) as f32 * 1e-6) <= self.cfg.max_gap_s
+            && self.chain.parent_joint(sensor).is_none()
+            && self.filter_is_root_source(sensor, missing);
+        if !fast {
+            return None;
+        }
+        let state = &mut self.sensors[sensor];
+        state.settle = settle;
+        let out = state.ori.as_mut()?;
+        state.filter.update_into(sample, out);
+        let flags = SampleFlags(sample.flags.0 | out.flags.0);
+        let w = Vector3::from(w);
+        state.prev = Some((prev, state.w_seg));
+        state.prev_sensor = Some((prev, state.w_sensor));
+        state.last_t_us = Some(sample.t_us);
+        state.w_seg = w;
+        state.w_sensor = w;
+        state.mag_sensor = sample.mag.into();
+        state.raw_missing = missing;
+        state.missing_axes = missing;
+        state.ever_missing_axes |= missing;
+        state.flags = flags;
+        state.own_stale = true;
+        Some(flags)
     }
 
     /// Sensor `sensor` was started again in its start rest: every ready joint between it and
@@ -1783,7 +1865,8 @@ impl Tracker {
 
     /// Whether root `i` takes its orientation from its filter once its gyro has also missed
     /// the axes `missing` (bits; the current sample's).
-    #[inline]
+    // (Forced inline on hosts: out of line it cost the replay 18 instructions per module-sample.)
+    #[cfg_attr(not(target_os = "none"), inline(always))]
     fn filter_is_root_source(&self, i: usize, missing: u8) -> bool {
         match self.cfg.root_source {
             RootSource::Filter => true,

@@ -895,3 +895,78 @@ fn gravity_start_times_out_when_never_at_rest() {
     assert!(f.contains(JointFlags::START_NOT_AT_REST) && !f.contains(JointFlags::NOT_READY));
     assert!(hinge_angle(&tr, 0).abs() < 1e-6);
 }
+
+#[test]
+fn a_lone_roots_shortcut_keeps_what_the_general_path_keeps() {
+    // `Tracker::update` has a shortcut for a started lone root on its filter; an identity gyro
+    // correction sends the same samples through the general path instead. The two must agree
+    // bit for bit, at every sample and carried forward, also around what leaves the shortcut:
+    // the start rest (the settling window), a gap, a lost axis, an infinite reading.
+    let bits = |q: Option<[f32; 4]>| q.map(|q| q.map(f32::to_bits));
+    for two_axes in [false, true] {
+        let chain = ChainSpec::independent(&["imu"]).unwrap();
+        let make = |identity_correction: bool| {
+            let mut tr = Tracker::new(&chain, &TrackerConfig::default()).unwrap();
+            if two_axes {
+                tr.set_gyro_axes(0, [true, true, false]).unwrap();
+            }
+            if identity_correction {
+                let i3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+                tr.set_gyro_correction(0, Some(i3)).unwrap();
+            }
+            tr
+        };
+        let (mut shortcut, mut general) = (make(false), make(true));
+        let mut rng = Rng(11);
+        let mut t_us = 1_000u64;
+        for k in 0..6_000u64 {
+            // A 0.4 s gap (over `max_gap_s`) at k = 3000.
+            t_us += if k == 3_000 { 400_000 } else { 1_000 };
+            let t = t_us as f64 * 1e-6;
+            let moving = k >= 2_500;
+            let mut s = ImuSample::empty(t_us);
+            let n = |rng: &mut Rng, sd: f64| (sd * rng.normal()) as f32;
+            let amp = if moving { 1.0 } else { 0.0 };
+            s.gyr_rad_s = [
+                (amp * 0.3 * (0.7 * t).sin()) as f32 + 0.004 + n(&mut rng, 0.002),
+                (amp * 0.2 * (0.5 * t).cos()) as f32 - 0.003 + n(&mut rng, 0.002),
+                (amp * 0.25) as f32 + 0.002 + n(&mut rng, 0.002),
+            ];
+            let (roll, pitch) = (amp * 0.3 * (0.4 * t).sin(), amp * 0.2 * (0.3 * t).sin());
+            s.acc_m_s2 = [
+                (-G * pitch.sin()) as f32 + n(&mut rng, 0.03),
+                (G * roll.sin() * pitch.cos()) as f32 + n(&mut rng, 0.03),
+                (G * roll.cos() * pitch.cos()) as f32 + n(&mut rng, 0.03),
+            ];
+            if two_axes {
+                s.gyr_rad_s[2] = f32::NAN;
+            }
+            if (4_000..4_100).contains(&k) {
+                s.gyr_rad_s[0] = f32::NAN;
+            }
+            if k == 4_500 {
+                s.gyr_rad_s[1] = f32::INFINITY;
+            }
+            // The start rest as the pipeline flags it (after its 1.5 s of stillness).
+            if (1_500..2_500).contains(&k) {
+                s.flags = SampleFlags(SampleFlags::AT_REST);
+            }
+            let (a, b) = (shortcut.update(0, &s), general.update(0, &s));
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "flags, sample {k}");
+            assert_eq!(
+                bits(shortcut.sensor_quat(0)),
+                bits(general.sensor_quat(0)),
+                "orientation, sample {k} (two axes: {two_axes})"
+            );
+            assert_eq!(
+                format!("{:?}", shortcut.sensor_row_at(0, t_us + 1_200)),
+                format!("{:?}", general.sensor_row_at(0, t_us + 1_200)),
+                "row carried 1.2 ms forward, sample {k}"
+            );
+        }
+        assert_eq!(
+            format!("{:?}", shortcut.filter_output(0)),
+            format!("{:?}", general.filter_output(0))
+        );
+    }
+}
