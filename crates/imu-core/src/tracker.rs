@@ -1020,6 +1020,17 @@ impl Tracker {
         if let Some(flags) = self.update_lone_filter_root(sensor, sample) {
             return Ok(flags);
         }
+        self.update_general(sensor, sample)
+    }
+
+    /// [`update`](Self::update) for every case (out of line: the shortcut then does not pay
+    /// this function's stack frame).
+    #[inline(never)]
+    fn update_general(
+        &mut self,
+        sensor: usize,
+        sample: &ImuSample,
+    ) -> Result<SampleFlags, TrackerError> {
         let mut flags = sample.flags;
         let dt_s = match self.sensors[sensor].last_t_us {
             Some(prev) if sample.t_us <= prev => {
