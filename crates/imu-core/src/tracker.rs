@@ -1247,20 +1247,24 @@ impl Tracker {
         sensor: usize,
         sample: &ImuSample,
     ) -> Option<SampleFlags> {
+        // A segment with joints or rigid partners (a chain's, on a firmware too) fails here first.
+        if self.child_joints[sensor] != 0
+            || self.rigid[sensor] != 0
+            || (self.mount_identity >> sensor) & 1 == 0
+            || self.chain.parent_joint(sensor).is_some()
+        {
+            return None;
+        }
         let s = &self.sensors[sensor];
         let prev = s.last_t_us?;
-        // Missing (NaN) axes count as 0 as in `update`; an infinite one (flagged there) is
-        // left to it.
-        let mut w = [0.0f32; 3];
-        let mut missing = 0u8;
-        let mut invalid = false;
-        for (i, (dst, &src)) in w.iter_mut().zip(sample.gyr_rad_s.iter()).enumerate() {
-            if src.is_finite() {
-                *dst = src;
-            } else {
-                missing |= 1 << i;
-                invalid |= !src.is_nan();
-            }
+        if !(sample.t_us > prev
+            && s.started
+            && s.filtered
+            && s.ori.is_some()
+            && s.correction.is_none()
+            && ((sample.t_us - prev) as f32 * 1e-6) <= self.cfg.max_gap_s)
+        {
+            return None;
         }
         // The settling window's transitions without a rest (see `update`).
         let settle = match s.settle {
@@ -1277,19 +1281,20 @@ impl Tracker {
             }
             _ => return None,
         };
-        let fast = sample.t_us > prev
-            && s.started
-            && s.filtered
-            && s.ori.is_some()
-            && s.correction.is_none()
-            && (self.mount_identity >> sensor) & 1 != 0
-            && self.rigid[sensor] == 0
-            && self.child_joints[sensor] == 0
-            && !invalid
-            && ((sample.t_us - prev) as f32 * 1e-6) <= self.cfg.max_gap_s
-            && self.chain.parent_joint(sensor).is_none()
-            && self.filter_is_root_source(sensor, missing);
-        if !fast {
+        // Missing (NaN) axes count as 0 as in `update`; an infinite one (flagged there) is
+        // left to it.
+        let mut w = [0.0f32; 3];
+        let mut missing = 0u8;
+        let mut invalid = false;
+        for (i, (dst, &src)) in w.iter_mut().zip(sample.gyr_rad_s.iter()).enumerate() {
+            if src.is_finite() {
+                *dst = src;
+            } else {
+                missing |= 1 << i;
+                invalid |= !src.is_nan();
+            }
+        }
+        if invalid || !self.filter_is_root_source(sensor, missing) {
             return None;
         }
         let state = &mut self.sensors[sensor];
