@@ -1238,9 +1238,10 @@ impl Tracker {
     /// correction) whose orientation is its filter's, with a complete gyro reading after a step
     /// shorter than `max_gap_s`. Only the filter runs, and the state `update` keeps for such a
     /// sensor is written the same way (the general path spends most of its time deciding that
-    /// nothing else applies: this saves the `io/replay` workload 78 instructions per
-    /// module-sample, callgrind). `None`: not that case (nothing changed), take the general
-    /// path. (`a_lone_roots_shortcut_keeps_what_the_general_path_keeps` holds the two equal.)
+    /// nothing else applies: with it out of line, the `io/replay` workload's 32 independent
+    /// sensors cost 112 instructions per module-sample less, callgrind). `None`: not that case
+    /// (nothing changed), take the general path.
+    /// (`a_lone_roots_shortcut_keeps_what_the_general_path_keeps` holds the two equal.)
     #[inline(always)]
     fn update_lone_filter_root(
         &mut self,
