@@ -27,7 +27,11 @@
 //! In both, the tracker starts when the calibration rest ends ([`Scenario::rest_s`] − 0.5 s,
 //! measured on the recording's own clock), and errors are scored on every later sample of the
 //! sensor that carries the quantity, against the exact (smooth) trajectory — not the linear
-//! reference.
+//! reference. A rotation from the start pose ([`Estimate::SegmentFromStart`]) is taken from the
+//! pose at the last sample before the motion begins ([`Scenario::rest_s`]), for the estimate and
+//! the truth alike: the estimate's very first output would put the noise of one sample into every
+//! later one (a magnetometer's heading starts from one reading: `imu9-tumble` seed 4's `best` yaw
+//! was 1.29° off at the end of the rest when its first output was the reference).
 
 use core::fmt;
 
@@ -395,6 +399,75 @@ struct Acc {
     table: Vec<Option<(f64, f64)>>,
     start_est: Option<UnitQuaternion<f64>>,
     start_true: Option<UnitQuaternion<f64>>,
+    /// Whether the start poses are taken (a quantity with no from-start side starts at once).
+    started: bool,
+    /// A from-start quantity's samples before the motion begins, `(estimate, truth, t_s)`:
+    /// scored once the start pose (the last of them) is known.
+    pending: Vec<(Side, Side, f64)>,
+}
+
+/// One side (estimate or truth) of a scored sample: an angle (rad), or a rotation whose Z-Y-X
+/// component is taken from the start pose.
+#[derive(Debug, Clone, Copy)]
+enum Side {
+    Angle(f64),
+    Rotation(UnitQuaternion<f64>, EulerAxis),
+}
+
+impl Acc {
+    /// The angle (rad) of `side`: a rotation's component from `start`.
+    fn angle(side: Side, start: Option<UnitQuaternion<f64>>) -> f64 {
+        match side {
+            Side::Angle(a) => a,
+            Side::Rotation(r, axis) => euler(&(start.unwrap_or(r).inverse() * r), axis),
+        }
+    }
+
+    /// Scores one sample: estimate and truth in rad at truth time `t_true_s`.
+    fn score(&mut self, est: f64, truth: f64, t_true_s: f64, table_times_s: &[f64]) {
+        if !est.is_finite() {
+            return;
+        }
+        let err = wrap(est - truth);
+        self.sum_sq += err * err;
+        if err.abs() > self.max {
+            self.max = err.abs();
+            self.max_at_s = t_true_s;
+        }
+        self.n += 1;
+        // Samples after a time stamp never overwrite it (the latest one at or before wins).
+        for (k, &tt) in table_times_s.iter().enumerate() {
+            if t_true_s <= tt + 1e-9 {
+                self.table[k] = Some((truth + err, truth));
+            }
+        }
+    }
+
+    /// Takes the start poses of a from-start quantity — the last pending sample's (the pose
+    /// before the motion), else `(est, truth)`'s — and scores the pending samples against them.
+    fn start_from(&mut self, est: Side, truth: Side, table_times_s: &[f64]) {
+        let (e, t) = self
+            .pending
+            .last()
+            .map_or((est, truth), |&(e, t, _)| (e, t));
+        if let Side::Rotation(r, _) = e {
+            self.start_est = Some(r);
+        }
+        if let Side::Rotation(r, _) = t {
+            self.start_true = Some(r);
+        }
+        self.started = true;
+        for (e, t, t_s) in core::mem::take(&mut self.pending) {
+            self.score_sides(e, t, t_s, table_times_s);
+        }
+    }
+
+    /// [`score`](Self::score) of a sample's two sides.
+    fn score_sides(&mut self, est: Side, truth: Side, t_s: f64, table_times_s: &[f64]) {
+        let est = Self::angle(est, self.start_est);
+        let truth = Self::angle(truth, self.start_true);
+        self.score(est, truth, t_s, table_times_s);
+    }
 }
 
 /// Known rotation of one calibration move: its start time and, per sensor, the rotation axis in
@@ -741,7 +814,7 @@ pub fn evaluate_configured(
             }
             let est = match q.estimate {
                 Estimate::HingeAngle { joint } => match tracker.joint_angles(joint) {
-                    Some(JointAngles::Hinge { angle_rad }) => f64::from(angle_rad),
+                    Some(JointAngles::Hinge { angle_rad }) => Side::Angle(f64::from(angle_rad)),
                     _ => continue,
                 },
                 Estimate::SphericalEuler { joint, axis } => match tracker.joint_angles(joint) {
@@ -749,47 +822,44 @@ pub fn evaluate_configured(
                         roll_rad,
                         pitch_rad,
                         yaw_rad,
-                    }) => f64::from(match axis {
+                    }) => Side::Angle(f64::from(match axis {
                         EulerAxis::Roll => roll_rad,
                         EulerAxis::Pitch => pitch_rad,
                         EulerAxis::Yaw => yaw_rad,
-                    }),
+                    })),
                     _ => continue,
                 },
                 Estimate::SegmentFromStart { segment, axis } => {
                     let Some(r) = tracker.segment_rotation(segment) else {
                         continue;
                     };
-                    let r = quat_f32(&r);
-                    let r0 = *acc.start_est.get_or_insert(r);
-                    euler(&(r0.inverse() * r), axis)
+                    Side::Rotation(quat_f32(&r), axis)
                 }
             };
             let truth = match q.truth {
-                Truth::Joint { joint, sign } => s.truth.joint_angles_rad[joint] * sign,
+                Truth::Joint { joint, sign } => Side::Angle(s.truth.joint_angles_rad[joint] * sign),
                 Truth::SegmentFromStart { axis, .. } => {
-                    let r = quat64(s.truth.q_world_segment);
-                    let r0 = *acc.start_true.get_or_insert(r);
-                    euler(&(r0.inverse() * r), axis)
+                    Side::Rotation(quat64(s.truth.q_world_segment), axis)
                 }
             };
-            if !est.is_finite() {
-                continue;
-            }
-            let err = wrap(est - truth);
-            acc.sum_sq += err * err;
-            if err.abs() > acc.max {
-                acc.max = err.abs();
-                acc.max_at_s = s.truth.t_s;
-            }
-            acc.n += 1;
-            let t_true = s.truth.t_s;
-            for (k, &tt) in scenario.table_times_s.iter().enumerate() {
-                if t_true <= tt + 1e-9 {
-                    acc.table[k] = Some((truth + err, truth));
+            // A rotation from the start pose: the start is the pose just before the motion
+            // begins (see the module docs); the samples until then wait for it.
+            if !acc.started {
+                let from_start =
+                    matches!(est, Side::Rotation(..)) || matches!(truth, Side::Rotation(..));
+                if from_start && t_rec_s < scenario.rest_s {
+                    acc.pending.push((est, truth, s.truth.t_s));
+                    continue;
                 }
+                acc.start_from(est, truth, &scenario.table_times_s);
             }
-            // Samples after a time stamp never overwrite it (the latest one at or before wins).
+            acc.score_sides(est, truth, s.truth.t_s, &scenario.table_times_s);
+        }
+    }
+    // A run that ends before its motion: the last sample is the start pose.
+    for acc in &mut accs {
+        if let (false, Some(&(e, t, _))) = (acc.started, acc.pending.last()) {
+            acc.start_from(e, t, &scenario.table_times_s);
         }
     }
     let mut quantities = Vec::new();

@@ -138,7 +138,8 @@ pub enum Estimate {
         axis: EulerAxis,
     },
     /// One Z-Y-X component of a segment's rotation relative to its own start pose,
-    /// `R(0)ᵀ·R(t)` (the thesis's convention with `R_00 = I`).
+    /// `R(0)ᵀ·R(t)` (the thesis's convention with `R_00 = I`); the evaluation takes the start
+    /// pose at the last sample before the motion begins ([`Scenario::rest_s`]).
     SegmentFromStart {
         /// Tracked segment index.
         segment: usize,

@@ -97,3 +97,32 @@ fn the_slow_start_of_a_motion_is_not_learnt_as_bias() {
         thesis.rmse_deg
     );
 }
+
+#[test]
+fn a_rotation_from_start_is_taken_from_the_pose_before_the_motion() {
+    // The 9-axis gimbal: the filter's heading starts from one magnetometer reading and settles
+    // over the start rest. Taken from the estimate's first output, the start pose put that
+    // reading's noise into every later yaw (imu9-tumble seed 4: 1.29° of yaw at the end of the
+    // rest; imu9-random seed 8: best 1.14° RMSE). From the pose before the motion, both
+    // methods read zero when the motion begins.
+    let sc = Scenario::by_name("imu9-tumble", 4).unwrap();
+    assert!((sc.table_times_s[0] - sc.rest_s).abs() < 1e-9);
+    for method in [Method::Best, Method::Thesis] {
+        let r = evaluate(&sc, 4, method).unwrap();
+        for q in &r.quantities {
+            assert!(
+                q.est_deg[0].abs() < 0.05,
+                "{method:?} {} at the motion's start: {:.3}°",
+                q.label,
+                q.est_deg[0]
+            );
+        }
+    }
+    let sc = Scenario::by_name("imu9-random", 8).unwrap();
+    let best = evaluate(&sc, 8, Method::Best).unwrap();
+    assert!(
+        best.rmse_deg < 0.6,
+        "imu9-random seed 8: best {:.3}°",
+        best.rmse_deg
+    );
+}
