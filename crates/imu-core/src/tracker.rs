@@ -842,6 +842,36 @@ impl SensorState {
     fn sensor_rate_at(&self, t_us: u64) -> Vector3<f32> {
         interpolate(self.last_t_us, self.w_sensor, self.prev_sensor, t_us)
     }
+
+    /// Keeps what later steps and rows read of a sample at `t_us`: its rates (`w_seg` in the
+    /// segment frame, `w_sensor` as read), the previous ones unless a gap came before it, the
+    /// field, the missing axes (as read, and after fusion) and the flags.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn keep_sample(
+        &mut self,
+        t_us: u64,
+        w_seg: Vector3<f32>,
+        w_sensor: Vector3<f32>,
+        sample: &ImuSample,
+        missing: u8,
+        missing_eff: u8,
+        flags: SampleFlags,
+        gap: bool,
+    ) {
+        (self.prev, self.prev_sensor) = match (self.last_t_us, gap) {
+            (Some(t), false) => (Some((t, self.w_seg)), Some((t, self.w_sensor))),
+            _ => (None, None),
+        };
+        self.last_t_us = Some(t_us);
+        self.w_seg = w_seg;
+        self.w_sensor = w_sensor;
+        self.mag_sensor = sample.mag.into();
+        self.raw_missing = missing;
+        self.missing_axes = missing_eff;
+        self.ever_missing_axes |= missing;
+        self.flags = flags;
+    }
 }
 
 impl Tracker {
@@ -1134,18 +1164,16 @@ impl Tracker {
             state.filter.update_into(sample, out);
             flags.insert(out.flags.0);
         }
-        (state.prev, state.prev_sensor) = match (state.last_t_us, gap) {
-            (Some(t), false) => (Some((t, state.w_seg)), Some((t, state.w_sensor))),
-            _ => (None, None),
-        };
-        state.last_t_us = Some(sample.t_us);
-        state.w_seg = w_seg;
-        state.w_sensor = w.into();
-        state.mag_sensor = sample.mag.into();
-        state.raw_missing = missing;
-        state.missing_axes = missing_eff;
-        state.ever_missing_axes |= missing;
-        state.flags = flags;
+        state.keep_sample(
+            sample.t_us,
+            w_seg,
+            w.into(),
+            sample,
+            missing,
+            missing_eff,
+            flags,
+            gap,
+        );
         let zero = Vector3::zeros();
         if !state.started {
             match cfg.start {
@@ -1304,16 +1332,7 @@ impl Tracker {
         state.filter.update_into(sample, out);
         let flags = SampleFlags(sample.flags.0 | out.flags.0);
         let w = Vector3::from(w);
-        state.prev = Some((prev, state.w_seg));
-        state.prev_sensor = Some((prev, state.w_sensor));
-        state.last_t_us = Some(sample.t_us);
-        state.w_seg = w;
-        state.w_sensor = w;
-        state.mag_sensor = sample.mag.into();
-        state.raw_missing = missing;
-        state.missing_axes = missing;
-        state.ever_missing_axes |= missing;
-        state.flags = flags;
+        state.keep_sample(sample.t_us, w, w, sample, missing, missing, flags, false);
         state.own_stale = true;
         Some(flags)
     }
