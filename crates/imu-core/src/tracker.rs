@@ -832,6 +832,32 @@ fn interpolate(
     latest + (latest - w0) * frac
 }
 
+/// A sample's gyro reading as the tracker uses it: missing (non-finite) axes as 0, their bits
+/// (x = 1), and whether one of them is infinite rather than NaN (an invalid value, flagged).
+#[cfg_attr(not(target_os = "none"), inline(always))]
+fn gyro_rate(gyr: &[f32; 3]) -> ([f32; 3], u8, bool) {
+    let mut w = [0.0f32; 3];
+    let mut missing = 0u8;
+    let mut infinite = false;
+    for (i, (dst, &src)) in w.iter_mut().zip(gyr.iter()).enumerate() {
+        if src.is_finite() {
+            *dst = src;
+        } else {
+            missing |= 1 << i;
+            infinite |= !src.is_nan();
+        }
+    }
+    (w, missing, infinite)
+}
+
+/// Whether a sensor's settling window is over at `t_us` (see `TrackerConfig::settle_window_s`):
+/// no gravity start, or the window has passed since its first sample `first_t_us`.
+#[cfg_attr(not(target_os = "none"), inline(always))]
+fn settle_window_over(cfg: &TrackerConfig, first_t_us: Option<u64>, t_us: u64) -> bool {
+    !matches!(cfg.start, StartPose::Gravity { .. })
+        || first_t_us.is_some_and(|f| (t_us - f) as f32 * 1e-6 > cfg.settle_window_s)
+}
+
 impl SensorState {
     /// This sensor's rate (segment frame) at `t_us` (see [`interpolate`]).
     fn rate_at(&self, t_us: u64) -> Vector3<f32> {
@@ -1074,17 +1100,9 @@ impl Tracker {
             None => None,
         };
         // Rate in the segment frame; missing (NaN) axes count as 0.
-        let mut w = [0.0f32; 3];
-        let mut missing = 0u8;
-        for (i, (dst, &src)) in w.iter_mut().zip(sample.gyr_rad_s.iter()).enumerate() {
-            if src.is_finite() {
-                *dst = src;
-            } else {
-                missing |= 1 << i;
-                if !src.is_nan() {
-                    flags.insert(SampleFlags::INVALID_VALUE);
-                }
-            }
+        let (mut w, missing, infinite) = gyro_rate(&sample.gyr_rad_s);
+        if infinite {
+            flags.insert(SampleFlags::INVALID_VALUE);
         }
         // Calibrated gyro correction (sensor frame); absent axes stay absent for the filter.
         let mut corrected;
@@ -1141,12 +1159,7 @@ impl Tracker {
         let mut resettled = false;
         let at_rest = sample.flags.contains(SampleFlags::AT_REST);
         state.settle = match state.settle {
-            Settle::Pending
-                if !matches!(cfg.start, StartPose::Gravity { .. })
-                    || state
-                        .first_t_us
-                        .is_some_and(|f| (sample.t_us - f) as f32 * 1e-6 > cfg.settle_window_s) =>
-            {
+            Settle::Pending if settle_window_over(&cfg, state.first_t_us, sample.t_us) => {
                 Settle::Done
             }
             Settle::Pending if at_rest => {
@@ -1299,10 +1312,7 @@ impl Tracker {
         let settle = match s.settle {
             Settle::Done => Settle::Done,
             Settle::Pending if !sample.flags.contains(SampleFlags::AT_REST) => {
-                if !matches!(self.cfg.start, StartPose::Gravity { .. })
-                    || s.first_t_us
-                        .is_some_and(|f| (sample.t_us - f) as f32 * 1e-6 > self.cfg.settle_window_s)
-                {
+                if settle_window_over(&self.cfg, s.first_t_us, sample.t_us) {
                     Settle::Done
                 } else {
                     Settle::Pending
@@ -1310,20 +1320,9 @@ impl Tracker {
             }
             _ => return None,
         };
-        // Missing (NaN) axes count as 0 as in `update`; an infinite one (flagged there) is
-        // left to it.
-        let mut w = [0.0f32; 3];
-        let mut missing = 0u8;
-        let mut invalid = false;
-        for (i, (dst, &src)) in w.iter_mut().zip(sample.gyr_rad_s.iter()).enumerate() {
-            if src.is_finite() {
-                *dst = src;
-            } else {
-                missing |= 1 << i;
-                invalid |= !src.is_nan();
-            }
-        }
-        if invalid || !self.filter_is_root_source(sensor, missing) {
+        // (An infinite axis, flagged by the general path, is left to it.)
+        let (w, missing, infinite) = gyro_rate(&sample.gyr_rad_s);
+        if infinite || !self.filter_is_root_source(sensor, missing) {
             return None;
         }
         let state = &mut self.sensors[sensor];
