@@ -28,6 +28,8 @@
 // Per-axis arithmetic over several parallel arrays reads best with an index.
 #![allow(clippy::needless_range_loop)]
 
+use crate::types::positive_finite;
+
 /// Which process-noise matrix `Q` to build from `q` and `Δt` (SEED §3: the thesis text cannot
 /// settle which form it used, so both are offered).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -59,11 +61,7 @@ impl<const N: usize> ScalarKf<N> {
     pub fn new(p0: [f32; N]) -> Self {
         let mut p = [[0.0; N]; N];
         for i in 0..N {
-            p[i][i] = if p0[i].is_finite() && p0[i] > 0.0 {
-                p0[i]
-            } else {
-                0.0
-            };
+            p[i][i] = if positive_finite(p0[i]) { p0[i] } else { 0.0 };
         }
         Self { x: [0.0; N], p }
     }
@@ -128,7 +126,7 @@ impl<const N: usize> ScalarKf<N> {
             s += h[i] * ph[i];
             hx += h[i] * self.x[i];
         }
-        if !(s > 0.0 && s.is_finite()) {
+        if !positive_finite(s) {
             return false;
         }
         let inv_s = 1.0 / s;
@@ -186,11 +184,7 @@ fn mirror<const N: usize>(p: &mut Mat<N>) {
 
 /// Sanitise a step length: non-finite or negative → 0.
 fn clean_dt(dt_s: f32) -> f32 {
-    if dt_s.is_finite() && dt_s > 0.0 {
-        dt_s
-    } else {
-        0.0
-    }
+    if positive_finite(dt_s) { dt_s } else { 0.0 }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -317,7 +311,7 @@ impl GyroKf {
         let [x0, x1] = self.kf.x;
         let [[p00, p01], [_, p11]] = self.kf.p;
         let s = p11 + r;
-        if !(s > 0.0 && s.is_finite()) {
+        if !positive_finite(s) {
             return false;
         }
         let inv_s = 1.0 / s;

@@ -45,7 +45,7 @@ use crate::rest::{
     StaticCalibration, StaticCalibrator,
 };
 use crate::sensor::{Decoded, Digital3, Lis331dlh, Lpr503al};
-use crate::types::{ImuSample, SampleFlags, Vec3};
+use crate::types::{ImuSample, SampleFlags, Vec3, positive_finite};
 
 /// Length of the pipeline's median window (the thesis's 3).
 pub const MEDIAN_LEN: usize = 3;
@@ -382,10 +382,6 @@ fn require(
     }
 }
 
-fn pos(x: f32) -> bool {
-    x.is_finite() && x > 0.0
-}
-
 fn non_neg(x: f32) -> bool {
     x.is_finite() && x >= 0.0
 }
@@ -435,13 +431,13 @@ impl PipelineConfig {
         match &self.gyro_model {
             GyroModel::Lpr503al(m) => {
                 require(
-                    pos(m.sensitivity_v_per_dps),
+                    positive_finite(m.sensitivity_v_per_dps),
                     "gyro_model.Lpr503al.sensitivity_v_per_dps",
                     m.sensitivity_v_per_dps,
                     "positive",
                 )?;
                 require(
-                    pos(m.adc_ref_v),
+                    positive_finite(m.adc_ref_v),
                     "gyro_model.Lpr503al.adc_ref_v",
                     m.adc_ref_v,
                     "positive",
@@ -459,7 +455,7 @@ impl PipelineConfig {
                     "finite",
                 )?;
                 require(
-                    pos(m.full_scale_dps),
+                    positive_finite(m.full_scale_dps),
                     "gyro_model.Lpr503al.full_scale_dps",
                     m.full_scale_dps,
                     "positive",
@@ -490,13 +486,13 @@ impl PipelineConfig {
             require(non_neg(g), "gyro_spike_gate_rad_s", g, "finite and ≥ 0")?;
         }
         require(
-            pos(self.gyr_abs_max_rad_s),
+            positive_finite(self.gyr_abs_max_rad_s),
             "gyr_abs_max_rad_s",
             self.gyr_abs_max_rad_s,
             "positive",
         )?;
         require(
-            pos(self.acc_abs_max_m_s2),
+            positive_finite(self.acc_abs_max_m_s2),
             "acc_abs_max_m_s2",
             self.acc_abs_max_m_s2,
             "positive",
@@ -510,11 +506,16 @@ impl PipelineConfig {
         match self.bias_tracking {
             BiasTracking::Off => {}
             BiasTracking::LowPass { tau_s } => {
-                require(pos(tau_s), "bias_tracking.LowPass.tau_s", tau_s, "positive")?;
+                require(
+                    positive_finite(tau_s),
+                    "bias_tracking.LowPass.tau_s",
+                    tau_s,
+                    "positive",
+                )?;
             }
             BiasTracking::FirstRest { tau_s, leave_rad_s } => {
                 require(
-                    pos(tau_s),
+                    positive_finite(tau_s),
                     "bias_tracking.FirstRest.tau_s",
                     tau_s,
                     "positive",
@@ -540,13 +541,13 @@ impl PipelineConfig {
                     "finite and ≥ 0",
                 )?;
                 require(
-                    pos(k.r_rad2_s2),
+                    positive_finite(k.r_rad2_s2),
                     "bias_tracking.Kalman.r_rad2_s2",
                     k.r_rad2_s2,
                     "positive",
                 )?;
                 require(
-                    pos(k.r_rest_rad2_s2),
+                    positive_finite(k.r_rest_rad2_s2),
                     "bias_tracking.Kalman.r_rest_rad2_s2",
                     k.r_rest_rad2_s2,
                     "positive",
@@ -558,13 +559,13 @@ impl PipelineConfig {
         }
         let r = &self.rest;
         require(
-            pos(r.gyr_norm_max_rad_s),
+            positive_finite(r.gyr_norm_max_rad_s),
             "rest.gyr_norm_max_rad_s",
             r.gyr_norm_max_rad_s,
             "positive",
         )?;
         require(
-            pos(r.acc_dev_max_m_s2),
+            positive_finite(r.acc_dev_max_m_s2),
             "rest.acc_dev_max_m_s2",
             r.acc_dev_max_m_s2,
             "positive",
@@ -576,7 +577,7 @@ impl PipelineConfig {
             "positive (infinity disables the check)",
         )?;
         require(
-            pos(r.gravity_m_s2),
+            positive_finite(r.gravity_m_s2),
             "rest.gravity_m_s2",
             r.gravity_m_s2,
             "positive",
@@ -588,13 +589,13 @@ impl PipelineConfig {
             "finite and ≥ 0",
         )?;
         require(
-            pos(r.gyr_dev_max_rad_s),
+            positive_finite(r.gyr_dev_max_rad_s),
             "rest.gyr_dev_max_rad_s",
             r.gyr_dev_max_rad_s,
             "positive",
         )?;
         require(
-            pos(r.gyr_bias_max_rad_s),
+            positive_finite(r.gyr_bias_max_rad_s),
             "rest.gyr_bias_max_rad_s",
             r.gyr_bias_max_rad_s,
             "positive",
@@ -606,7 +607,7 @@ impl PipelineConfig {
             "finite and ≥ 0",
         )?;
         require(
-            pos(r.acc_dir_max_rad),
+            positive_finite(r.acc_dir_max_rad),
             "rest.acc_dir_max_rad",
             r.acc_dir_max_rad,
             "positive",
@@ -635,11 +636,16 @@ impl PipelineConfig {
             r.min_duration_s,
             "finite and ≥ 0",
         )?;
-        require(pos(r.max_gap_s), "rest.max_gap_s", r.max_gap_s, "positive")?;
+        require(
+            positive_finite(r.max_gap_s),
+            "rest.max_gap_s",
+            r.max_gap_s,
+            "positive",
+        )?;
         let g = &self.gyro_kf;
         require(non_neg(g.q), "gyro_kf.q", g.q, "finite and ≥ 0")?;
         require(
-            pos(g.r_rad2_s2),
+            positive_finite(g.r_rad2_s2),
             "gyro_kf.r_rad2_s2",
             g.r_rad2_s2,
             "positive",
@@ -649,7 +655,12 @@ impl PipelineConfig {
         }
         if let Some(a) = &self.acc_kf {
             require(non_neg(a.q), "acc_kf.q", a.q, "finite and ≥ 0")?;
-            require(pos(a.r_m2_s4), "acc_kf.r_m2_s4", a.r_m2_s4, "positive")?;
+            require(
+                positive_finite(a.r_m2_s4),
+                "acc_kf.r_m2_s4",
+                a.r_m2_s4,
+                "positive",
+            )?;
             for &p0 in &a.p0 {
                 require(non_neg(p0), "acc_kf.p0", p0, "finite and ≥ 0")?;
             }
@@ -847,7 +858,7 @@ impl ModulePipeline {
         self.bias_rad_s = c.gyr_bias_rad_s;
         // Calibration::NONE (zero bias, unknown variance) says nothing about the bias.
         self.bias_known = c.gyr_bias_rad_s.iter().any(|&b| b != 0.0)
-            || c.gyr_var_rad2_s2.iter().any(|&v| is_pos_finite(v));
+            || c.gyr_var_rad2_s2.iter().any(|&v| positive_finite(v));
         self.bias_learn_s = 0.0;
         self.bias_age_s = None;
         self.bias_first_rest_over = false;
@@ -857,12 +868,12 @@ impl ModulePipeline {
         };
         for i in 0..3 {
             let mut kf = GyroBiasKf::new(bias_params);
-            if self.config.gyro_kf_r_from_calibration && is_pos_finite(c.gyr_var_rad2_s2[i]) {
+            if self.config.gyro_kf_r_from_calibration && positive_finite(c.gyr_var_rad2_s2[i]) {
                 self.gyro_kf[i].set_r(c.gyr_var_rad2_s2[i]);
                 kf.set_r(c.gyr_var_rad2_s2[i]);
             }
             self.bias_kf[i] = kf;
-            if is_pos_finite(c.acc_var_m2_s4[i]) {
+            if positive_finite(c.acc_var_m2_s4[i]) {
                 self.acc_kf[i].set_r(c.acc_var_m2_s4[i]);
             }
         }
@@ -1375,10 +1386,6 @@ impl ModulePipeline {
         *dst = out;
         Ok(())
     }
-}
-
-fn is_pos_finite(x: f32) -> bool {
-    x.is_finite() && x > 0.0
 }
 
 /// The valid axes of a 3-axis reading (`NAN` elsewhere) and whether it is invalid: an axis in

@@ -66,7 +66,7 @@
 
 use core::fmt;
 
-use crate::types::{STANDARD_GRAVITY_M_S2, Vec3};
+use crate::types::{STANDARD_GRAVITY_M_S2, Vec3, positive_finite};
 
 const DEG: f32 = core::f32::consts::PI / 180.0;
 
@@ -293,11 +293,7 @@ impl RestDetector {
         acc_m_s2: Vec3,
         valid: bool,
     ) -> bool {
-        let dt = if dt_s.is_finite() && dt_s > 0.0 {
-            dt_s
-        } else {
-            0.0
-        };
+        let dt = if positive_finite(dt_s) { dt_s } else { 0.0 };
         let mean_max = match (bias_rad_s, bias_age_s) {
             (Some(_), Some(age)) => {
                 self.config.gyr_mean_fresh_max_rad_s

@@ -227,7 +227,7 @@ use crate::fk::{self, FkError, Pose};
 use crate::gravity::{GravityGate, tilt_from_gravity};
 use crate::joint::{self, JointEstimator, JointParams};
 use crate::orientation::{MagReference, OriFilter, OriOutput, OriParams};
-use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2, SampleFlags};
+use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2, SampleFlags, positive_finite};
 
 /// How the tracker sets each sensor's orientation before integrating.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -907,7 +907,7 @@ impl Tracker {
         if cfg.max_gap_s.is_nan() || cfg.max_gap_s <= 0.0 {
             return Err(ChainError::InvalidConfig { field: "max_gap_s" });
         }
-        if !(cfg.fusion_tau_s.is_finite() && cfg.fusion_tau_s > 0.0) {
+        if !positive_finite(cfg.fusion_tau_s) {
             return Err(ChainError::InvalidConfig {
                 field: "fusion_tau_s",
             });

@@ -81,3 +81,17 @@ impl ImuSample {
 
 /// Standard gravity in m/s².
 pub const STANDARD_GRAVITY_M_S2: f32 = 9.806_65;
+
+/// Whether `x` is positive and finite (`false` for NaN and ±∞): a valid time step or time
+/// constant.
+///
+/// Written as two ordered comparisons: LLVM turns `x > 0.0 && x.is_finite()` (and `x < ∞`) into
+/// a floating-point class test, lowered to a dozen integer instructions on the bits (and to a
+/// chain of branches where the test guards a value) on x86-64 and on the Cortex-M4F alike, in
+/// every per-sample update that checks its step or time constant. With this form the replay
+/// runs 32 instructions per module-sample fewer (callgrind), the Cortex-M4F pipeline 71 and the
+/// 6D filter 67 per sample fewer (`scripts/mcu-bench.sh`: 1 632 → 1 561, 1 121 → 1 054).
+#[inline(always)]
+pub(crate) fn positive_finite(x: f32) -> bool {
+    x > 0.0 && x <= f32::MAX
+}

@@ -2,7 +2,7 @@
 
 use super::params::OriParams;
 use super::quat::{self, Quat};
-use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2, SampleFlags};
+use crate::types::{ImuSample, STANDARD_GRAVITY_M_S2, SampleFlags, positive_finite};
 
 /// Scale of the bias covariance: `P` is kept in units of (0.01 °/s)² so its entries stay near 1.
 const BIAS_UNIT_RAD_S: f32 = 0.01 * core::f32::consts::PI / 180.0;
@@ -96,7 +96,7 @@ impl<const N: usize> Lp2<N> {
     /// Feeds `u` after a step of `dt_s` with time constant `tau_s`; returns the filtered value.
     #[cfg_attr(not(target_os = "none"), inline(always))]
     fn update(&mut self, u: &[f32; N], dt_s: f32, tau_s: f32) -> [f32; N] {
-        if !(tau_s > 0.0 && tau_s.is_finite()) {
+        if !positive_finite(tau_s) {
             // No (or an invalid) time constant: no filtering.
             self.x = *u;
             self.v = [0.0; N];
