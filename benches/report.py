@@ -52,6 +52,7 @@ UNITS = {
     "core/joint": "per update",
     "core/chain_step": "per chain step",
     "io/replay": "per module-sample",
+    "io/replay_fits_l1": "per module-sample",
 }
 
 

@@ -6,6 +6,10 @@
 //! - `io/replay/32_links_chain_1khz_csv`: the same capture with the 32 modules as one hinge
 //!   chain (`hinge_chain_toml`): the tracker's hinge joints, the chain composed for every row,
 //!   31 joint angles per row.
+//! - `io/replay_fits_l1/8_modules_1khz_4s_csv`: the same number of module-samples (32 000) as 8
+//!   modules for 4 s, whose state (pipelines, filters, tracker, session) fits the L1 data cache
+//!   where 32 modules' does not: its time per module-sample against `io/replay`'s shows how much
+//!   of the replay is memory traffic rather than instructions.
 //! - `io/mcap_write/*`: `McapSink` writing the same capture as raw serial chunks plus every
 //!   module's SI sample as JSON messages; throughput = bytes of the finished file.
 
@@ -32,7 +36,12 @@ fn session() -> Session {
 /// Feeds `capture` through `s` as a file delivers it (chunks of `CHUNK` bytes), finishes it and
 /// checks that it did the work a benchmark of it measures: every module discovered, a row per
 /// time step.
-fn check_replay(mut s: Session, capture: &[u8], what: &str) {
+fn check_replay(s: Session, capture: &[u8], what: &str) {
+    check_replay_of(s, capture, MODULES, SECONDS, what);
+}
+
+/// [`check_replay`] of a capture of `modules` modules lasting `seconds`.
+fn check_replay_of(mut s: Session, capture: &[u8], modules: u8, seconds: f32, what: &str) {
     for chunk in capture.chunks(CHUNK) {
         s.feed(SourceEvent::SerialBytes {
             t_ns: None,
@@ -43,11 +52,11 @@ fn check_replay(mut s: Session, capture: &[u8], what: &str) {
     s.finish().expect("finish");
     assert_eq!(
         s.sensor_names().len(),
-        MODULES as usize,
+        usize::from(modules),
         "{what}: all modules discovered"
     );
     assert!(
-        s.rows() as f32 >= 0.9 * RATE_HZ * SECONDS,
+        s.rows() as f32 >= 0.9 * RATE_HZ * seconds,
         "{what}: rows written: {}",
         s.rows()
     );
@@ -81,6 +90,27 @@ fn replay(c: &mut Criterion) {
     g.bench_function("32_links_chain_1khz_csv", |b| {
         b.iter_batched(
             || (chain_session(), chunks()),
+            |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
+            BatchSize::LargeInput,
+        )
+    });
+    g.finish();
+
+    // The same module-samples from 8 modules for 4 s: a working set that fits the L1 cache.
+    const SMALL_MODULES: u8 = 8;
+    let small_seconds = SECONDS * f32::from(MODULES) / f32::from(SMALL_MODULES);
+    let small = serial_capture(SMALL_MODULES, RATE_HZ, small_seconds);
+    check_replay_of(session(), &small, SMALL_MODULES, small_seconds, "8 modules");
+    let mut g = c.benchmark_group("io/replay_fits_l1");
+    g.throughput(Throughput::Elements(
+        (RATE_HZ * small_seconds) as u64 * u64::from(SMALL_MODULES),
+    ));
+    g.bench_function("8_modules_1khz_4s_csv", |b| {
+        b.iter_batched(
+            || {
+                let chunks = small.chunks(CHUNK).map(<[u8]>::to_vec).collect::<Vec<_>>();
+                (session(), chunks)
+            },
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
