@@ -18,7 +18,8 @@ use std::io::Write;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use imu_benches::{
-    moving_samples, replay_session, replay_session_with_chain, run_replay, serial_capture,
+    capture_chunks, moving_samples, replay_session, replay_session_with_chain, run_replay,
+    serial_capture,
 };
 use imu_io::mcap_io::{McapOptions, McapSink};
 use imu_io::session::Session;
@@ -27,13 +28,12 @@ use imu_io::sources::SourceEvent;
 const MODULES: u8 = 32;
 const RATE_HZ: f32 = 1000.0;
 const SECONDS: f32 = 1.0;
-const CHUNK: usize = 4096;
 
 fn session() -> Session {
     replay_session().expect("session")
 }
 
-/// Feeds `capture` through `s` as a file delivers it (chunks of `CHUNK` bytes), finishes it and
+/// Feeds `capture` through `s` as a file delivers it (`capture_chunks`), finishes it and
 /// checks that it did the work a benchmark of it measures: every module discovered, a row per
 /// time step.
 fn check_replay(s: Session, capture: &[u8], what: &str) {
@@ -42,12 +42,9 @@ fn check_replay(s: Session, capture: &[u8], what: &str) {
 
 /// [`check_replay`] of a capture of `modules` modules lasting `seconds`.
 fn check_replay_of(mut s: Session, capture: &[u8], modules: u8, seconds: f32, what: &str) {
-    for chunk in capture.chunks(CHUNK) {
-        s.feed(SourceEvent::SerialBytes {
-            t_ns: None,
-            bytes: chunk.to_vec(),
-        })
-        .expect("feed");
+    for bytes in capture_chunks(capture) {
+        s.feed(SourceEvent::SerialBytes { t_ns: None, bytes })
+            .expect("feed");
     }
     s.finish().expect("finish");
     assert_eq!(
@@ -68,19 +65,13 @@ fn replay(c: &mut Criterion) {
     // Check once that each run produces what it should, so the benchmark measures real work.
     check_replay(session(), &capture, "independent sensors");
     check_replay(chain_session(), &capture, "chain");
-    let chunks = || {
-        capture
-            .chunks(CHUNK)
-            .map(<[u8]>::to_vec)
-            .collect::<Vec<_>>()
-    };
     let mut g = c.benchmark_group("io/replay");
     g.throughput(Throughput::Elements(
         (RATE_HZ * SECONDS) as u64 * u64::from(MODULES),
     ));
     g.bench_function("32_modules_1khz_csv", |b| {
         b.iter_batched(
-            || (session(), chunks()),
+            || (session(), capture_chunks(&capture)),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
@@ -89,7 +80,7 @@ fn replay(c: &mut Criterion) {
     // carries 31 joint angles.
     g.bench_function("32_links_chain_1khz_csv", |b| {
         b.iter_batched(
-            || (chain_session(), chunks()),
+            || (chain_session(), capture_chunks(&capture)),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
@@ -107,10 +98,7 @@ fn replay(c: &mut Criterion) {
     ));
     g.bench_function("8_modules_1khz_4s_csv", |b| {
         b.iter_batched(
-            || {
-                let chunks = small.chunks(CHUNK).map(<[u8]>::to_vec).collect::<Vec<_>>();
-                (session(), chunks)
-            },
+            || (session(), capture_chunks(&small)),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )

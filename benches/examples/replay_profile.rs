@@ -24,7 +24,7 @@ fn main() -> anyhow::Result<()> {
         None => 32,
     };
     let capture = imu_benches::serial_capture(modules, 1000.0, seconds);
-    let chunks = capture.chunks(4096).map(<[u8]>::to_vec).collect();
+    let chunks = imu_benches::capture_chunks(&capture);
     let mut session = imu_benches::replay_session()?;
     if let Some(path) = out {
         let file = std::fs::File::create(&path).map_err(|e| anyhow::anyhow!("{path}: {e}"))?;

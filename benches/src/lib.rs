@@ -190,6 +190,14 @@ pub fn replay_session_with_chain(links: usize) -> anyhow::Result<imu_io::session
     session_with_chain(Some(chain))
 }
 
+/// Bytes per read the replay benchmarks feed a capture in (as a file delivers it).
+pub const CAPTURE_CHUNK: usize = 4096;
+
+/// `capture` cut into the reads [`run_replay`] takes ([`CAPTURE_CHUNK`] bytes each).
+pub fn capture_chunks(capture: &[u8]) -> Vec<Vec<u8>> {
+    capture.chunks(CAPTURE_CHUNK).map(<[u8]>::to_vec).collect()
+}
+
 /// Replays `chunks` of a serial capture through `s` and finishes it; returns the rows written.
 pub fn run_replay(mut s: imu_io::session::Session, chunks: Vec<Vec<u8>>) -> anyhow::Result<u64> {
     use imu_io::sources::SourceEvent;
