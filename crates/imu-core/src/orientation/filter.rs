@@ -148,6 +148,70 @@ impl<const N: usize> Lp2<N> {
     }
 }
 
+/// Whether a gyro reading is the usual one, for which [`gyr_validity`] answers `(present,
+/// true, false)`: each present axis under the range (which a non-finite value is not) and no
+/// saturation flag. [`OriFilter::update_into`] takes it in this one test; measured by callgrind
+/// on the replay, the axis-by-axis test cost about 50 instructions per sample more.
+#[inline(always)]
+fn gyr_usual(gyr: &[f32; 3], present: [bool; 3], range_rad_s: f32, input: SampleFlags) -> bool {
+    !input.contains(SampleFlags::GYR_SATURATED)
+        && (!present[0] || libm::fabsf(gyr[0]) < range_rad_s)
+        && (!present[1] || libm::fabsf(gyr[1]) < range_rad_s)
+        && (!present[2] || libm::fabsf(gyr[2]) < range_rad_s)
+}
+
+/// Whether an accelerometer reading is the usual one, for which [`acc_validity`] answers
+/// `(true, false, false)`: every axis under the range, no saturation flag.
+#[inline(always)]
+fn acc_usual(acc: &[f32; 3], range_m_s2: f32, input: SampleFlags) -> bool {
+    !input.contains(SampleFlags::ACC_SATURATED)
+        && libm::fabsf(acc[0]) < range_m_s2
+        && libm::fabsf(acc[1]) < range_m_s2
+        && libm::fabsf(acc[2]) < range_m_s2
+}
+
+/// The axis-by-axis gyro test of [`OriFilter::update_into`] (the readings [`gyr_usual`] does
+/// not take): which axes are usable (present and finite), whether every present axis is,
+/// and whether the reading is saturated (flagged on input, or a usable axis at or beyond
+/// `range_rad_s`).
+#[cold]
+#[inline(never)]
+fn gyr_validity(
+    gyr: &[f32; 3],
+    present: [bool; 3],
+    range_rad_s: f32,
+    input: SampleFlags,
+) -> ([bool; 3], bool, bool) {
+    let ok = [
+        present[0] && gyr[0].is_finite(),
+        present[1] && gyr[1].is_finite(),
+        present[2] && gyr[2].is_finite(),
+    ];
+    let all = (ok[0] || !present[0]) && (ok[1] || !present[1]) && (ok[2] || !present[2]);
+    let mut sat = input.contains(SampleFlags::GYR_SATURATED);
+    for i in 0..3 {
+        if ok[i] && libm::fabsf(gyr[i]) >= range_rad_s {
+            sat = true;
+        }
+    }
+    (ok, all, sat)
+}
+
+/// The full accelerometer test of [`OriFilter::update_into`] (the readings [`acc_usual`]
+/// does not take): whether the reading is usable,
+/// whether it is invalid (partly missing or non-finite; an entirely absent one, all NaN, is
+/// not), and whether it is saturated (flagged on input, or a finite reading with an axis at or
+/// beyond `range_m_s2`, which makes it unusable).
+#[cold]
+#[inline(never)]
+fn acc_validity(acc: &[f32; 3], range_m_s2: f32, input: SampleFlags) -> (bool, bool, bool) {
+    let absent = acc[0].is_nan() && acc[1].is_nan() && acc[2].is_nan();
+    let finite = quat::all_finite(acc);
+    let sat = input.contains(SampleFlags::ACC_SATURATED)
+        || (finite && acc.iter().any(|a| libm::fabsf(*a) >= range_m_s2));
+    (finite && !sat, !finite && !absent, sat)
+}
+
 /// First-order gain for a step of `dt_s` and time constant `tau_s` (backward Euler).
 #[inline]
 fn gain(dt_s: f32, tau_s: f32) -> f32 {
@@ -604,22 +668,14 @@ impl OriFilter {
         // Gyro (an absent axis is neither read nor missing: its rate and bias stay 0).
         let gyr = &sample.gyr_rad_s;
         let present = p.gyr_axes_present;
-        let gyr_axes_ok = [
-            present[0] && gyr[0].is_finite(),
-            present[1] && gyr[1].is_finite(),
-            present[2] && gyr[2].is_finite(),
-        ];
-        let gyr_all = (gyr_axes_ok[0] || !present[0])
-            && (gyr_axes_ok[1] || !present[1])
-            && (gyr_axes_ok[2] || !present[2]);
+        let range = p.gyr_range_rad_s;
+        let (gyr_axes_ok, gyr_all, gyr_sat) = if gyr_usual(gyr, present, range, sample.flags) {
+            (present, true, false)
+        } else {
+            gyr_validity(gyr, present, range, sample.flags)
+        };
         if !gyr_all {
             flags.insert(SampleFlags::INVALID_VALUE);
-        }
-        let mut gyr_sat = sample.flags.contains(SampleFlags::GYR_SATURATED);
-        for i in 0..3 {
-            if gyr_axes_ok[i] && libm::fabsf(gyr[i]) >= p.gyr_range_rad_s {
-                gyr_sat = true;
-            }
         }
         if gyr_sat {
             flags.insert(SampleFlags::GYR_SATURATED);
@@ -671,18 +727,16 @@ impl OriFilter {
         // Accelerometer validity: an entirely absent accelerometer (all NAN) is simply skipped;
         // a partly missing or non-finite one is skipped and flagged.
         let acc = &sample.acc_m_s2;
-        let acc_absent = acc[0].is_nan() && acc[1].is_nan() && acc[2].is_nan();
-        let mut acc_ok = quat::all_finite(acc);
-        if !acc_ok && !acc_absent {
-            flags.insert(SampleFlags::INVALID_VALUE);
-        }
-        let mut acc_sat = sample.flags.contains(SampleFlags::ACC_SATURATED);
-        if acc_ok && acc.iter().any(|a| libm::fabsf(*a) >= p.acc_range_m_s2) {
-            acc_sat = true;
-        }
-        if acc_sat {
-            flags.insert(SampleFlags::ACC_SATURATED);
-            acc_ok = false;
+        let mut acc_ok = acc_usual(acc, p.acc_range_m_s2, sample.flags);
+        if !acc_ok {
+            let (ok, invalid, sat) = acc_validity(acc, p.acc_range_m_s2, sample.flags);
+            acc_ok = ok;
+            if invalid {
+                flags.insert(SampleFlags::INVALID_VALUE);
+            }
+            if sat {
+                flags.insert(SampleFlags::ACC_SATURATED);
+            }
         }
         let acc_n2 = quat::norm2(acc);
         if acc_ok && acc_n2 <= 1e-6 {
@@ -1158,4 +1212,85 @@ impl OriFilter {
 #[inline]
 fn sq(x: f32) -> f32 {
     x * x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Readings at and around the edges the one-test paths decide on.
+    const EDGES: [f32; 11] = [
+        0.0,
+        -0.0,
+        1.5,
+        -1.5,
+        4.0,
+        -4.0,
+        f32::MAX,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        f32::MIN_POSITIVE,
+    ];
+    /// Ranges: ordinary (4.0 is one of the readings), none, and invalid ones.
+    const RANGES: [f32; 5] = [4.0, f32::INFINITY, f32::NAN, 0.0, -1.0];
+
+    fn readings() -> impl Iterator<Item = [f32; 3]> {
+        EDGES.into_iter().flat_map(|a| {
+            EDGES
+                .into_iter()
+                .flat_map(move |b| EDGES.map(|c| [a, b, c]))
+        })
+    }
+
+    fn inputs() -> [SampleFlags; 3] {
+        [
+            SampleFlags(0),
+            SampleFlags(SampleFlags::GYR_SATURATED),
+            SampleFlags(SampleFlags::ACC_SATURATED),
+        ]
+    }
+
+    #[test]
+    fn a_usual_gyro_reading_is_one_the_axis_by_axis_test_finds_usable() {
+        let mut usual = 0;
+        for g in readings() {
+            for bits in 0..8u8 {
+                let present = [bits & 1 != 0, bits & 2 != 0, bits & 4 != 0];
+                for range in RANGES {
+                    for input in inputs() {
+                        if gyr_usual(&g, present, range, input) {
+                            usual += 1;
+                            assert_eq!(
+                                gyr_validity(&g, present, range, input),
+                                (present, true, false),
+                                "gyr {g:?} present {present:?} range {range} input {input:?}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(usual > 1000, "the grid has usual readings ({usual})");
+    }
+
+    #[test]
+    fn a_usual_accelerometer_reading_is_one_the_full_test_finds_usable() {
+        let mut usual = 0;
+        for a in readings() {
+            for range in RANGES {
+                for input in inputs() {
+                    if acc_usual(&a, range, input) {
+                        usual += 1;
+                        assert_eq!(
+                            acc_validity(&a, range, input),
+                            (true, false, false),
+                            "acc {a:?} range {range} input {input:?}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(usual > 100, "the grid has usual readings ({usual})");
+    }
 }
