@@ -1394,6 +1394,30 @@ impl ModulePipeline {
 /// values before (`seen`, updated here) while the sensor itself is there (some axis not NaN).
 #[inline]
 fn valid_axes(x: Vec3, present: [bool; 3], abs_max: f32, seen: &mut [bool; 3]) -> (Vec3, bool) {
+    // The common reading, every present axis finite and plausible, in one test (`|x| ≤ lim`
+    // holds exactly for a finite `x` within `abs_max`; a NaN `abs_max` bounds nothing, as below).
+    let lim = abs_max.min(f32::MAX);
+    if (0..3).all(|i| !present[i] || libm::fabsf(x[i]) <= lim) {
+        for i in 0..3 {
+            seen[i] |= present[i];
+        }
+        return (
+            core::array::from_fn(|i| if present[i] { x[i] } else { f32::NAN }),
+            false,
+        );
+    }
+    valid_axes_each(x, present, abs_max, seen)
+}
+
+/// [`valid_axes`] axis by axis, for the readings its one test does not take.
+#[cold]
+#[inline(never)]
+fn valid_axes_each(
+    x: Vec3,
+    present: [bool; 3],
+    abs_max: f32,
+    seen: &mut [bool; 3],
+) -> (Vec3, bool) {
     let sensor_present = !(x[0].is_nan() && x[1].is_nan() && x[2].is_nan());
     let mut out = [f32::NAN; 3];
     let mut invalid = false;
@@ -1410,6 +1434,56 @@ fn valid_axes(x: Vec3, present: [bool; 3], abs_max: f32, seen: &mut [bool; 3]) -
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn valid_axes_one_test_path_answers_as_the_axis_by_axis_test() {
+        const EDGES: [f32; 10] = [
+            0.0,
+            -0.0,
+            2.0,
+            -2.0,
+            7.0,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let bits3 = |b: u8| [b & 1 != 0, b & 2 != 0, b & 4 != 0];
+        let mut fast = 0;
+        for a in EDGES {
+            for b in EDGES {
+                for c in EDGES {
+                    let x = [a, b, c];
+                    for present in (0..8).map(bits3) {
+                        for seen0 in (0..8).map(bits3) {
+                            for abs_max in [2.0, 7.0, f32::INFINITY, f32::NAN, -1.0] {
+                                let (mut seen, mut seen_each) = (seen0, seen0);
+                                let (v, inv) = valid_axes(x, present, abs_max, &mut seen);
+                                let (w, inv_each) =
+                                    valid_axes_each(x, present, abs_max, &mut seen_each);
+                                let what = format!(
+                                    "x {x:?} present {present:?} seen {seen0:?} max {abs_max}"
+                                );
+                                assert_eq!(v.map(f32::is_nan), w.map(f32::is_nan), "{what}");
+                                for (v, w) in v.iter().zip(&w).filter(|(v, _)| !v.is_nan()) {
+                                    assert_eq!(v.to_bits(), w.to_bits(), "{what}");
+                                }
+                                assert_eq!((inv, seen), (inv_each, seen_each), "{what}");
+                                fast += usize::from(
+                                    (0..3).all(|i| !present[i] || libm::fabsf(x[i]) <= abs_max),
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            fast > 1000,
+            "the grid reaches the one-test path ({fast} times)"
+        );
+    }
 
     #[test]
     fn unwrapper_handles_wrap_and_late_sample() {
