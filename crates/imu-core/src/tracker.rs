@@ -840,12 +840,11 @@ fn gyro_rate(gyr: &[f32; 3]) -> ([f32; 3], u8, bool) {
     let mut missing = 0u8;
     let mut infinite = false;
     for (i, (dst, &src)) in w.iter_mut().zip(gyr.iter()).enumerate() {
-        if src.is_finite() {
-            *dst = src;
-        } else {
-            missing |= 1 << i;
-            infinite |= !src.is_nan();
-        }
+        let a = libm::fabsf(src);
+        let finite = a < f32::INFINITY;
+        *dst = if finite { src } else { 0.0 };
+        missing |= u8::from(!finite) << i;
+        infinite |= a == f32::INFINITY;
     }
     (w, missing, infinite)
 }
