@@ -136,7 +136,10 @@ impl<const N: usize> Median<N> {
         if plain {
             return Some(m);
         }
-        if m.replaced && libm::fabsf(x - m.value) > gate && self.history_spread() <= 0.5 * gate {
+        // (`&`, not `&&`: whether the median replaced the reading is as random as the noise,
+        // and a branch on it alone mispredicts; replaced and jumped together are rare.)
+        let jumped = libm::fabsf(x - m.value) > gate;
+        if (m.replaced & jumped) && self.history_spread() <= 0.5 * gate {
             self.held = [x, m.value];
             return Some(m);
         }
