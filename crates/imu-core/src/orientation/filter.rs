@@ -914,11 +914,14 @@ impl OriFilter {
         let dg = [gyr[0] - glp[0], gyr[1] - glp[1], gyr[2] - glp[2]];
         let da = [acc[0] - alp[0], acc[1] - alp[1], acc[2] - alp[2]];
         let clip = p.bias_clip_rad_s;
-        let moving = quat::norm2(&dg) >= sq(p.rest_th_gyr_rad_s)
-            || quat::norm2(&da) >= sq(p.rest_th_acc_m_s2)
-            || libm::fabsf(glp[0]) > clip
+        // (The filtered rate's test first: while the sensor turns it holds at every sample and
+        // decides at once, where the deviations, near their thresholds in the noise, made a
+        // branch that mispredicted.)
+        let moving = libm::fabsf(glp[0]) > clip
             || libm::fabsf(glp[1]) > clip
-            || libm::fabsf(glp[2]) > clip;
+            || libm::fabsf(glp[2]) > clip
+            || quat::norm2(&dg) >= sq(p.rest_th_gyr_rad_s)
+            || quat::norm2(&da) >= sq(p.rest_th_acc_m_s2);
         if moving {
             s.rest_t_s = 0.0;
             s.at_rest = false;
