@@ -96,6 +96,17 @@ impl<const N: usize> Lp2<N> {
     /// Feeds `u` after a step of `dt_s` with time constant `tau_s`; returns the filtered value.
     #[cfg_attr(not(target_os = "none"), inline(always))]
     fn update(&mut self, u: &[f32; N], dt_s: f32, tau_s: f32) -> [f32; N] {
+        // The regular step first: the step and time constant of the cached coefficients (cached
+        // only for a positive finite τ, so a NaN never matches), the start-up mean over, one
+        // sub-step — what the general path below computes for it, with fewer tests.
+        let [c_dt, c_tau, h, a, b, steps] = self.coef;
+        if dt_s == c_dt && tau_s == c_tau && self.t_s >= tau_s && steps == 1.0 {
+            for ((x, v), ui) in self.x.iter_mut().zip(self.v.iter_mut()).zip(u) {
+                *v += a * (ui - *x) - b * *v;
+                *x += h * *v;
+            }
+            return self.x;
+        }
         if !positive_finite(tau_s) {
             // No (or an invalid) time constant: no filtering.
             self.x = *u;
@@ -1252,6 +1263,81 @@ mod tests {
             SampleFlags(SampleFlags::GYR_SATURATED),
             SampleFlags(SampleFlags::ACC_SATURATED),
         ]
+    }
+
+    /// [`Lp2::update`] without its regular-step shortcut, step by step as the type documents it.
+    #[allow(clippy::needless_range_loop)]
+    fn lp2_reference(f: &mut Lp2<2>, u: &[f32; 2], dt_s: f32, tau_s: f32) -> [f32; 2] {
+        if !positive_finite(tau_s) {
+            f.x = *u;
+            f.v = [0.0; 2];
+            f.n = f.n.saturating_add(1);
+            return f.x;
+        }
+        if f.t_s < tau_s {
+            f.n = f.n.saturating_add(1);
+            f.t_s += dt_s;
+            let k = 1.0 / f.n as f32;
+            for i in 0..2 {
+                f.x[i] += k * (u[i] - f.x[i]);
+                f.v[i] = 0.0;
+            }
+            return f.x;
+        }
+        let w = core::f32::consts::SQRT_2 / tau_s;
+        let steps = libm::ceilf(w * dt_s / 0.5).max(1.0);
+        let h = dt_s / steps;
+        let (a, b) = (w * w * h, core::f32::consts::SQRT_2 * w * h);
+        if steps > 16.0 {
+            f.x = *u;
+            f.v = [0.0; 2];
+            return f.x;
+        }
+        for _ in 0..steps as u32 {
+            for i in 0..2 {
+                f.v[i] += a * (u[i] - f.x[i]) - b * f.v[i];
+                f.x[i] += h * f.v[i];
+            }
+        }
+        f.x
+    }
+
+    #[test]
+    fn the_low_pass_regular_step_shortcut_keeps_the_documented_result() {
+        let (mut fast, mut reference) = (Lp2::<2>::new(), Lp2::<2>::new());
+        // Regular steps, a change of step, of τ, a gap that needs sub-steps, one beyond 16
+        // sub-steps, an invalid τ, a NaN step and a reset, each followed by regular steps.
+        let mut steps: Vec<(f32, f32)> = Vec::new();
+        for (dt, tau, n) in [
+            (1e-3, 0.05, 120),
+            (2e-3, 0.05, 40),
+            (2e-3, 0.2, 300),
+            (0.09, 0.2, 3),
+            (1e-3, 0.2, 30),
+            (5.0, 0.2, 3),
+            (1e-3, 0.2, 30),
+            (1e-3, f32::NAN, 3),
+            (1e-3, 0.2, 30),
+            (f32::NAN, 0.2, 2),
+            (1e-3, 0.2, 30),
+        ] {
+            steps.extend(core::iter::repeat_n((dt, tau), n));
+        }
+        for (k, &(dt, tau)) in steps.iter().enumerate() {
+            if k == 400 {
+                fast.reset();
+                reference.reset();
+            }
+            let t = k as f32 * 1e-3;
+            let u = [libm::sinf(7.0 * t) + 0.3, libm::cosf(3.0 * t) - 2.0];
+            let got = fast.update(&u, dt, tau);
+            let want = lp2_reference(&mut reference, &u, dt, tau);
+            assert_eq!(
+                got.map(f32::to_bits),
+                want.map(f32::to_bits),
+                "step {k} (dt {dt}, tau {tau}): {got:?} against {want:?}"
+            );
+        }
     }
 
     #[test]
