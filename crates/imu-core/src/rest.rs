@@ -517,14 +517,16 @@ impl LowPassAlpha {
 
     /// `α` for step `dt_s` (≥ 0) and time constant `tau_s`; `τ ≤ 0` gives 1 (no smoothing).
     pub(crate) fn get(&mut self, dt_s: f32, tau_s: f32) -> f32 {
+        // The cached pair first (cached only for a positive τ, below; a NaN never matches).
+        if dt_s == self.dt_s && tau_s == self.tau_s {
+            return self.alpha;
+        }
         if tau_s.is_nan() || tau_s <= 0.0 {
             return 1.0;
         }
-        if dt_s != self.dt_s || tau_s != self.tau_s {
-            self.dt_s = dt_s;
-            self.tau_s = tau_s;
-            self.alpha = 1.0 - libm::expf(-dt_s / tau_s);
-        }
+        self.dt_s = dt_s;
+        self.tau_s = tau_s;
+        self.alpha = 1.0 - libm::expf(-dt_s / tau_s);
         self.alpha
     }
 }
@@ -1154,6 +1156,39 @@ impl StaticCalibrator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cached_low_pass_gain_is_the_gain_of_the_step_asked_for() {
+        let mut a = LowPassAlpha::new();
+        let pairs = [
+            (1e-3, 0.5),
+            (1e-3, 0.5),
+            (2e-3, 0.5),
+            (2e-3, 0.5),
+            (2e-3, 2.0),
+            (f32::NAN, 2.0),
+            (f32::NAN, 2.0),
+            (2e-3, f32::NAN),
+            (2e-3, 0.0),
+            (2e-3, -1.0),
+            (2e-3, 2.0),
+            (0.0, 2.0),
+            (1e-3, 0.5),
+        ];
+        for (dt, tau) in pairs {
+            let want = if tau > 0.0 {
+                1.0 - libm::expf(-dt / tau)
+            } else {
+                1.0
+            };
+            let got = a.get(dt, tau);
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "dt {dt}, tau {tau}: {got} against {want}"
+            );
+        }
+    }
 
     #[test]
     fn series_sine_matches_libm_on_its_range() {
