@@ -106,7 +106,7 @@ pub fn tilt_from_gravity(f_m_s2: Vec3, gate: &GravityGate) -> Result<InitialTilt
     }
     let [fx, fy, fz] = f_m_s2;
     let norm = libm::sqrtf(fx * fx + fy * fy + fz * fz);
-    let within = libm::fabsf(norm - gate.gravity_m_s2) <= gate.tolerance_m_s2;
+    let within = f32::abs(norm - gate.gravity_m_s2) <= gate.tolerance_m_s2;
     if !within {
         return Err(GravityError::NotGravity {
             norm_m_s2: norm,
@@ -157,7 +157,7 @@ pub fn xz_plane_tilt_rad(
         return None;
     }
     let norm = libm::sqrtf(fx * fx + fy * fy + fz * fz);
-    if norm <= 0.0 || libm::fabsf(libm::asinf((fz / norm).clamp(-1.0, 1.0))) > plane_tolerance_rad {
+    if norm <= 0.0 || f32::abs(libm::asinf((fz / norm).clamp(-1.0, 1.0))) > plane_tolerance_rad {
         return None;
     }
     Some(match reference {
@@ -172,7 +172,7 @@ pub fn xz_plane_tilt_rad(
 /// unambiguously (`+90°` when `f_x < 0`) and limits the reading to `|φ'| ≤ 45°`.
 fn xz_reading_near_pose(f_m_s2: Vec3, tolerance_rad: f32) -> Option<f32> {
     let [fx, fy, _] = f_m_s2;
-    let x_dominates = libm::fabsf(fx) >= libm::fabsf(fy);
+    let x_dominates = f32::abs(fx) >= f32::abs(fy);
     if !x_dominates || fx == 0.0 {
         return None;
     }

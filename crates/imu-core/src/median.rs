@@ -138,14 +138,14 @@ impl<const N: usize> Median<N> {
         }
         // (`&`, not `&&`: whether the median replaced the reading is as random as the noise,
         // and a branch on it alone mispredicts; replaced and jumped together are rare.)
-        let jumped = libm::fabsf(x - m.value) > gate;
+        let jumped = f32::abs(x - m.value) > gate;
         if (m.replaced & jumped) && self.history_spread() <= 0.5 * gate {
             self.held = [x, m.value];
             return Some(m);
         }
         // (A pending spike is NaN-free; `NAN` compares false.)
         let away = x - level;
-        let moved = libm::fabsf(away) > gate && (away > 0.0) == (spike - level > 0.0);
+        let moved = f32::abs(away) > gate && (away > 0.0) == (spike - level > 0.0);
         Some(MedianOutput {
             value: if moved { x + (spike - level) } else { x },
             replaced: false,
@@ -160,7 +160,7 @@ impl<const N: usize> Median<N> {
             // one after it. `hi − lo` of two finite values is their absolute difference.
             let a = self.buf[self.head % 3];
             let b = self.buf[(self.head + 1) % 3];
-            return libm::fabsf(a - b);
+            return f32::abs(a - b);
         }
         let newest = if self.head == 0 { N - 1 } else { self.head - 1 };
         let mut lo = f32::INFINITY;

@@ -1193,8 +1193,7 @@ impl ModulePipeline {
                 .median_gyr
                 .push_gated(gyr_valid, self.config.gyro_spike_gate_rad_s);
             let min = self.config.spike_flag_min_rad_s;
-            let spike =
-                (0..3).any(|i| m.replaced[i] && libm::fabsf(gyr_valid[i] - m.value[i]) > min);
+            let spike = (0..3).any(|i| m.replaced[i] && f32::abs(gyr_valid[i] - m.value[i]) > min);
             if spike {
                 flags.insert(SampleFlags::SPIKE_REMOVED);
             }
@@ -1397,7 +1396,7 @@ fn valid_axes(x: Vec3, present: [bool; 3], abs_max: f32, seen: &mut [bool; 3]) -
     // The common reading, every present axis finite and plausible, in one test (`|x| ≤ lim`
     // holds exactly for a finite `x` within `abs_max`; a NaN `abs_max` bounds nothing, as below).
     let lim = abs_max.min(f32::MAX);
-    if (0..3).all(|i| !present[i] || libm::fabsf(x[i]) <= lim) {
+    if (0..3).all(|i| !present[i] || f32::abs(x[i]) <= lim) {
         for i in 0..3 {
             seen[i] |= present[i];
         }
@@ -1422,7 +1421,7 @@ fn valid_axes_each(
     let mut out = [f32::NAN; 3];
     let mut invalid = false;
     for i in 0..3 {
-        let implausible = libm::fabsf(x[i]) > abs_max;
+        let implausible = f32::abs(x[i]) > abs_max;
         let ok = present[i] && x[i].is_finite() && !implausible;
         out[i] = if ok { x[i] } else { f32::NAN };
         invalid |= present[i] && !ok && (implausible || (sensor_present && seen[i]));
@@ -1471,7 +1470,7 @@ mod tests {
                                 }
                                 assert_eq!((inv, seen), (inv_each, seen_each), "{what}");
                                 fast += usize::from(
-                                    (0..3).all(|i| !present[i] || libm::fabsf(x[i]) <= abs_max),
+                                    (0..3).all(|i| !present[i] || f32::abs(x[i]) <= abs_max),
                                 );
                             }
                         }

@@ -439,7 +439,7 @@ impl RestDetector {
         if d2 > self.config.acc_dev_max_m_s2 * self.config.acc_dev_max_m_s2 {
             return Check::Broken(RestViolation::AccDeviation);
         }
-        if libm::fabsf(libm::sqrtf(a2) - self.config.gravity_m_s2) > self.config.acc_g_tol_m_s2 {
+        if f32::abs(libm::sqrtf(a2) - self.config.gravity_m_s2) > self.config.acc_g_tol_m_s2 {
             return Check::Broken(RestViolation::AccGravity);
         }
         if let Some(anchor) = self.acc_anchor_m_s2 {
@@ -1092,7 +1092,7 @@ impl StaticCalibrator {
                 cal.gyr_bias_rad_s[i] = g.mean();
                 cal.gyr_var_rad2_s2[i] = g.variance();
                 cal.gyr_spread_rad_s[i] = g.spread();
-                cal.gyr_drift_rad_s[i] = libm::fabsf(g.slope_per_s() * duration_s);
+                cal.gyr_drift_rad_s[i] = f32::abs(g.slope_per_s() * duration_s);
                 consider(
                     CalSensor::Gyroscope,
                     i,
@@ -1115,7 +1115,7 @@ impl StaticCalibrator {
                 cal.acc_mean_m_s2[i] = a.mean();
                 cal.acc_var_m2_s4[i] = a.variance();
                 cal.acc_spread_m_s2[i] = a.spread();
-                cal.acc_drift_m_s2[i] = libm::fabsf(a.slope_per_s() * duration_s);
+                cal.acc_drift_m_s2[i] = f32::abs(a.slope_per_s() * duration_s);
                 consider(
                     CalSensor::Accelerometer,
                     i,
@@ -1139,7 +1139,7 @@ impl StaticCalibrator {
             let m = cal.acc_mean_m_s2;
             if m.iter().all(|v| v.is_finite()) {
                 let norm = libm::sqrtf(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
-                let within = libm::fabsf(norm - g) <= tol;
+                let within = f32::abs(norm - g) <= tol;
                 if !within {
                     return Err(CalibrationError::GravityMismatch {
                         norm_m_s2: norm,

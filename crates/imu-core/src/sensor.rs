@@ -241,7 +241,7 @@ impl Lpr503al {
             }
             let dps = (f32::from(adc[i]) * vpc - self.zero_rate_v) / self.sensitivity_v_per_dps;
             value[i] = dps * DEG_TO_RAD;
-            if adc[i] == 0 || adc[i] == max || libm::fabsf(dps) > self.full_scale_dps {
+            if adc[i] == 0 || adc[i] == max || f32::abs(dps) > self.full_scale_dps {
                 saturated[i] = true;
                 flags.insert(SampleFlags::GYR_SATURATED);
             }

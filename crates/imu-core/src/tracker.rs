@@ -840,7 +840,7 @@ fn gyro_rate(gyr: &[f32; 3]) -> ([f32; 3], u8, bool) {
     let mut missing = 0u8;
     let mut infinite = false;
     for (i, (dst, &src)) in w.iter_mut().zip(gyr.iter()).enumerate() {
-        let a = libm::fabsf(src);
+        let a = f32::abs(src);
         let finite = a < f32::INFINITY;
         *dst = if finite { src } else { 0.0 };
         missing |= u8::from(!finite) << i;
@@ -2414,7 +2414,7 @@ impl Tracker {
             return None;
         }
         let n2 = o.quat.iter().map(|v| v * v).sum::<f32>();
-        (libm::fabsf(n2 - 1.0) < 1e-3).then_some(SensorRow {
+        (f32::abs(n2 - 1.0) < 1e-3).then_some(SensorRow {
             quat: o.quat,
             quat_6d: o.quat_6d,
             flags: s.flags,
@@ -2524,7 +2524,7 @@ impl Tracker {
                     // filter keeps it unit (within 1e-4: its first-order renormalisation), so
                     // only a degenerate one goes through `from_array`'s exact normalisation.
                     let n2 = o.quat.iter().map(|v| v * v).sum::<f32>();
-                    if libm::fabsf(n2 - 1.0) < 1e-3 {
+                    if f32::abs(n2 - 1.0) < 1e-3 {
                         return Some(o.quat);
                     }
                     return Some(to_array(&from_array(&o.quat)));

@@ -256,8 +256,7 @@ impl Problem<'_> {
         let unit_g = |a: &[f32; 3]| {
             let a = Vector3::from(*a);
             let n = a.norm();
-            (n.is_finite()
-                && libm::fabsf(n / STANDARD_GRAVITY_M_S2 - 1.0) <= self.gravity_tolerance)
+            (n.is_finite() && f32::abs(n / STANDARD_GRAVITY_M_S2 - 1.0) <= self.gravity_tolerance)
                 .then(|| a / n)
         };
         let g = if self.gravity_w > 0.0 {

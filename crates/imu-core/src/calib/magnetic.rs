@@ -161,10 +161,7 @@ pub fn fit_trimmed(
     };
     let first = fit_of(&|_| true, &lenient)?;
     let limit = (3.0 * first.residual_rel).max(0.01);
-    let second = fit_of(
-        &|m| libm::fabsf(first.relative_error(*m)) <= limit,
-        criteria,
-    )?;
+    let second = fit_of(&|m| f32::abs(first.relative_error(*m)) <= limit, criteria)?;
     // Dropping more than a fifth: no single field explains the readings.
     if u64::from(second.samples) * 5 < u64::from(first.samples) * 4 {
         return Err(CalibError::Inconsistent {

@@ -49,7 +49,7 @@ impl SingleAxisCorrection {
                 return Err(CalibError::NonFinite { index: i });
             }
         }
-        let (ax, ay) = (libm::fabsf(peak_x), libm::fabsf(peak_y));
+        let (ax, ay) = (f32::abs(peak_x), f32::abs(peak_y));
         let (small, large) = if ax <= ay { (ax, ay) } else { (ay, ax) };
         if large == 0.0 || true_angle == 0.0 {
             return Err(CalibError::Degenerate);
@@ -64,7 +64,7 @@ impl SingleAxisCorrection {
         Ok(Self {
             beta_rad: beta,
             s,
-            k: libm::fabsf(true_angle) / denom,
+            k: f32::abs(true_angle) / denom,
             m: [[cb, -s * sb], [-s * sb, cb]],
         })
     }
@@ -130,7 +130,7 @@ impl PeakIntegrator {
         }
         for (i, w) in [gyr_x_rad_s, gyr_y_rad_s].into_iter().enumerate() {
             self.angle_rad[i] += w * dt_s;
-            if libm::fabsf(self.angle_rad[i]) > libm::fabsf(self.peak_rad[i]) {
+            if f32::abs(self.angle_rad[i]) > f32::abs(self.peak_rad[i]) {
                 self.peak_rad[i] = self.angle_rad[i];
             }
         }

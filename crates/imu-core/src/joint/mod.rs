@@ -283,7 +283,7 @@ impl JointEstimator {
                 let hb = quat::sqrt(b[0] * b[0] + b[1] * b[1]);
                 let h = ha * hb;
                 if h >= self.params.min_horizontal
-                    && libm::fabsf(a[2] - b[2]) <= self.params.max_vertical_mismatch
+                    && f32::abs(a[2] - b[2]) <= self.params.max_vertical_mismatch
                 {
                     // Angle that turns b's horizontal direction onto a's.
                     let innov = libm::atan2f(b[0] * a[1] - b[1] * a[0], b[0] * a[0] + b[1] * a[1]);
@@ -300,7 +300,7 @@ impl JointEstimator {
                 let res = quat::dot(&a, &b);
                 // d(res)/dδ = a · (z × b)
                 let hj = a[1] * b[0] - a[0] * b[1];
-                if libm::fabsf(hj) >= self.params.min_horizontal {
+                if f32::abs(hj) >= self.params.min_horizontal {
                     self.correct(hj, -res, r_base, 0.2);
                     used = true;
                 }

@@ -166,9 +166,9 @@ impl<const N: usize> Lp2<N> {
 #[inline(always)]
 fn gyr_usual(gyr: &[f32; 3], present: [bool; 3], range_rad_s: f32, input: SampleFlags) -> bool {
     !input.contains(SampleFlags::GYR_SATURATED)
-        && (!present[0] || libm::fabsf(gyr[0]) < range_rad_s)
-        && (!present[1] || libm::fabsf(gyr[1]) < range_rad_s)
-        && (!present[2] || libm::fabsf(gyr[2]) < range_rad_s)
+        && (!present[0] || f32::abs(gyr[0]) < range_rad_s)
+        && (!present[1] || f32::abs(gyr[1]) < range_rad_s)
+        && (!present[2] || f32::abs(gyr[2]) < range_rad_s)
 }
 
 /// Whether an accelerometer reading is the usual one, for which [`acc_validity`] answers
@@ -176,9 +176,9 @@ fn gyr_usual(gyr: &[f32; 3], present: [bool; 3], range_rad_s: f32, input: Sample
 #[inline(always)]
 fn acc_usual(acc: &[f32; 3], range_m_s2: f32, input: SampleFlags) -> bool {
     !input.contains(SampleFlags::ACC_SATURATED)
-        && libm::fabsf(acc[0]) < range_m_s2
-        && libm::fabsf(acc[1]) < range_m_s2
-        && libm::fabsf(acc[2]) < range_m_s2
+        && f32::abs(acc[0]) < range_m_s2
+        && f32::abs(acc[1]) < range_m_s2
+        && f32::abs(acc[2]) < range_m_s2
 }
 
 /// The axis-by-axis gyro test of [`OriFilter::update_into`] (the readings [`gyr_usual`] does
@@ -201,7 +201,7 @@ fn gyr_validity(
     let all = (ok[0] || !present[0]) && (ok[1] || !present[1]) && (ok[2] || !present[2]);
     let mut sat = input.contains(SampleFlags::GYR_SATURATED);
     for i in 0..3 {
-        if ok[i] && libm::fabsf(gyr[i]) >= range_rad_s {
+        if ok[i] && f32::abs(gyr[i]) >= range_rad_s {
             sat = true;
         }
     }
@@ -219,7 +219,7 @@ fn acc_validity(acc: &[f32; 3], range_m_s2: f32, input: SampleFlags) -> (bool, b
     let absent = acc[0].is_nan() && acc[1].is_nan() && acc[2].is_nan();
     let finite = quat::all_finite(acc);
     let sat = input.contains(SampleFlags::ACC_SATURATED)
-        || (finite && acc.iter().any(|a| libm::fabsf(*a) >= range_m_s2));
+        || (finite && acc.iter().any(|a| f32::abs(*a) >= range_m_s2));
     (finite && !sat, !finite && !absent, sat)
 }
 
@@ -300,7 +300,7 @@ fn mat_inv(m: &[f32; 9]) -> Option<[f32; 9]> {
     let c01 = m[5] * m[6] - m[3] * m[8];
     let c02 = m[3] * m[7] - m[4] * m[6];
     let det = m[0] * c00 + m[1] * c01 + m[2] * c02;
-    if !det.is_finite() || libm::fabsf(det) < 1e-30 {
+    if !det.is_finite() || f32::abs(det) < 1e-30 {
         return None;
     }
     let id = 1.0 / det;
@@ -928,9 +928,9 @@ impl OriFilter {
         // (The filtered rate's test first: while the sensor turns it holds at every sample and
         // decides at once, where the deviations, near their thresholds in the noise, made a
         // branch that mispredicted.)
-        let moving = libm::fabsf(glp[0]) > clip
-            || libm::fabsf(glp[1]) > clip
-            || libm::fabsf(glp[2]) > clip
+        let moving = f32::abs(glp[0]) > clip
+            || f32::abs(glp[1]) > clip
+            || f32::abs(glp[2]) > clip
             || quat::norm2(&dg) >= sq(p.rest_th_gyr_rad_s)
             || quat::norm2(&da) >= sq(p.rest_th_acc_m_s2);
         if moving {
@@ -1121,8 +1121,8 @@ impl OriFilter {
             let k_ref = gain(dt_s, p.mag_ref_tau_s);
 
             // Is the current field the reference field?
-            if libm::fabsf(n - s.mag.mag_ref_norm) < p.mag_norm_th * s.mag.mag_ref_norm
-                && libm::fabsf(d - s.mag.mag_ref_dip_rad) < p.mag_dip_th_rad
+            if f32::abs(n - s.mag.mag_ref_norm) < p.mag_norm_th * s.mag.mag_ref_norm
+                && f32::abs(d - s.mag.mag_ref_dip_rad) < p.mag_dip_th_rad
             {
                 s.mag.mag_undisturbed_t_s += dt_s;
                 if s.mag.mag_undisturbed_t_s >= p.mag_min_undisturbed_s {
@@ -1136,8 +1136,8 @@ impl OriFilter {
             }
 
             // A new homogeneous field that persists during motion becomes the reference.
-            if libm::fabsf(n - s.mag.mag_cand_norm) < p.mag_norm_th * s.mag.mag_cand_norm
-                && libm::fabsf(d - s.mag.mag_cand_dip_rad) < p.mag_dip_th_rad
+            if f32::abs(n - s.mag.mag_cand_norm) < p.mag_norm_th * s.mag.mag_cand_norm
+                && f32::abs(d - s.mag.mag_cand_dip_rad) < p.mag_dip_th_rad
             {
                 if quat::norm2(&s.rest_gyr_lp_last) >= sq(p.mag_new_min_gyr_rad_s) {
                     s.mag.mag_cand_t_s += dt_s;
@@ -1204,7 +1204,7 @@ impl OriFilter {
         if step != 0.0 && step.is_finite() {
             s.heading_rad = quat::wrap_pi(s.heading_rad + step);
             let h = 0.5 * step;
-            let (ch, sh) = if libm::fabsf(h) < 0.3 {
+            let (ch, sh) = if f32::abs(h) < 0.3 {
                 let h2 = h * h;
                 (
                     1.0 - h2 * 0.5 + h2 * h2 * (1.0 / 24.0),

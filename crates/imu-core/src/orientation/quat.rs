@@ -75,7 +75,7 @@ pub fn sqrt(x: f32) -> f32 {
 pub fn normalize(q: &Quat) -> Quat {
     let n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let d = n2 - 1.0;
-    if libm::fabsf(d) < 1e-4 {
+    if f32::abs(d) < 1e-4 {
         // Nearly unit (a renormalisation after a small rotation, the per-sample case): one
         // Newton step from 1, `1/√n² ≈ 1 − d/2`, off by 3d²/8 < 4e-9 — below f32 resolution —
         // instead of the three dependent steps of `inv_sqrt`.
@@ -137,7 +137,7 @@ pub fn from_rotation_vector(rv: &[f32; 3]) -> Quat {
 #[inline]
 pub fn angle(q: &Quat) -> f32 {
     let v = sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    2.0 * libm::atan2f(v, libm::fabsf(q[0]))
+    2.0 * libm::atan2f(v, f32::abs(q[0]))
 }
 
 /// Heading (rotation about world z) of a sensor → world quaternion, in `(-π, π]`: the yaw of the
