@@ -161,8 +161,9 @@ impl<const N: usize> Lp2<N> {
 
 /// Whether a gyro reading is the usual one, for which [`gyr_validity`] answers `(present,
 /// true, false)`: each present axis under the range (which a non-finite value is not) and no
-/// saturation flag. [`OriFilter::update_into`] takes it in this one test; measured by callgrind
-/// on the replay, the axis-by-axis test cost about 50 instructions per sample more.
+/// saturation flag. [`OriFilter::update_into`] takes it in this one test (and the accelerometer's
+/// in [`acc_usual`]); measured by callgrind on the replay, the axis-by-axis tests of the two
+/// sensors cost about 50 instructions per sample more.
 #[inline(always)]
 fn gyr_usual(gyr: &[f32; 3], present: [bool; 3], range_rad_s: f32, input: SampleFlags) -> bool {
     !input.contains(SampleFlags::GYR_SATURATED)
@@ -209,10 +210,9 @@ fn gyr_validity(
 }
 
 /// The full accelerometer test of [`OriFilter::update_into`] (the readings [`acc_usual`]
-/// does not take): whether the reading is usable,
-/// whether it is invalid (partly missing or non-finite; an entirely absent one, all NaN, is
-/// not), and whether it is saturated (flagged on input, or a finite reading with an axis at or
-/// beyond `range_m_s2`, which makes it unusable).
+/// does not take): whether the reading is usable, whether it is invalid (partly missing or
+/// non-finite; an entirely absent one, all NaN, is not), and whether it is saturated (flagged on
+/// input, or a finite reading with an axis at or beyond `range_m_s2`, which makes it unusable).
 #[cold]
 #[inline(never)]
 fn acc_validity(acc: &[f32; 3], range_m_s2: f32, input: SampleFlags) -> (bool, bool, bool) {
