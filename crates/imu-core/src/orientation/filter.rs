@@ -107,6 +107,13 @@ impl<const N: usize> Lp2<N> {
             }
             return self.x;
         }
+        self.update_general(u, dt_s, tau_s)
+    }
+
+    /// [`update`](Self::update) for every step (its regular-step shortcut aside). Always inlined
+    /// into it, so that the split costs nothing where `update` itself is left to the compiler.
+    #[inline(always)]
+    fn update_general(&mut self, u: &[f32; N], dt_s: f32, tau_s: f32) -> [f32; N] {
         if !positive_finite(tau_s) {
             // No (or an invalid) time constant: no filtering.
             self.x = *u;
@@ -1265,45 +1272,8 @@ mod tests {
         ]
     }
 
-    /// [`Lp2::update`] without its regular-step shortcut, step by step as the type documents it.
-    #[allow(clippy::needless_range_loop)]
-    fn lp2_reference(f: &mut Lp2<2>, u: &[f32; 2], dt_s: f32, tau_s: f32) -> [f32; 2] {
-        if !positive_finite(tau_s) {
-            f.x = *u;
-            f.v = [0.0; 2];
-            f.n = f.n.saturating_add(1);
-            return f.x;
-        }
-        if f.t_s < tau_s {
-            f.n = f.n.saturating_add(1);
-            f.t_s += dt_s;
-            let k = 1.0 / f.n as f32;
-            for i in 0..2 {
-                f.x[i] += k * (u[i] - f.x[i]);
-                f.v[i] = 0.0;
-            }
-            return f.x;
-        }
-        let w = core::f32::consts::SQRT_2 / tau_s;
-        let steps = libm::ceilf(w * dt_s / 0.5).max(1.0);
-        let h = dt_s / steps;
-        let (a, b) = (w * w * h, core::f32::consts::SQRT_2 * w * h);
-        if steps > 16.0 {
-            f.x = *u;
-            f.v = [0.0; 2];
-            return f.x;
-        }
-        for _ in 0..steps as u32 {
-            for i in 0..2 {
-                f.v[i] += a * (u[i] - f.x[i]) - b * f.v[i];
-                f.x[i] += h * f.v[i];
-            }
-        }
-        f.x
-    }
-
     #[test]
-    fn the_low_pass_regular_step_shortcut_keeps_the_documented_result() {
+    fn the_low_pass_regular_step_shortcut_computes_what_the_general_path_does() {
         let (mut fast, mut reference) = (Lp2::<2>::new(), Lp2::<2>::new());
         // Regular steps, a change of step, of τ, a gap that needs sub-steps, one beyond 16
         // sub-steps, an invalid τ, a NaN step and a reset, each followed by regular steps.
@@ -1331,7 +1301,7 @@ mod tests {
             let t = k as f32 * 1e-3;
             let u = [libm::sinf(7.0 * t) + 0.3, libm::cosf(3.0 * t) - 2.0];
             let got = fast.update(&u, dt, tau);
-            let want = lp2_reference(&mut reference, &u, dt, tau);
+            let want = reference.update_general(&u, dt, tau);
             assert_eq!(
                 got.map(f32::to_bits),
                 want.map(f32::to_bits),
