@@ -16,7 +16,10 @@
 use std::hint::black_box;
 use std::io::Write;
 
-use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{
+    BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main,
+};
 use imu_benches::{
     capture_chunks, moving_samples, replay_session, replay_session_with_chain, run_replay,
     serial_capture,
@@ -69,22 +72,10 @@ fn replay(c: &mut Criterion) {
     g.throughput(Throughput::Elements(
         (RATE_HZ * SECONDS) as u64 * u64::from(MODULES),
     ));
-    g.bench_function("32_modules_1khz_csv", |b| {
-        b.iter_batched(
-            || (session(), capture_chunks(&capture)),
-            |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
-            BatchSize::LargeInput,
-        )
-    });
+    bench_replay(&mut g, "32_modules_1khz_csv", session, &capture);
     // The same capture as one 32-link hinge chain: every row also composes the chain and
     // carries 31 joint angles.
-    g.bench_function("32_links_chain_1khz_csv", |b| {
-        b.iter_batched(
-            || (chain_session(), capture_chunks(&capture)),
-            |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
-            BatchSize::LargeInput,
-        )
-    });
+    bench_replay(&mut g, "32_links_chain_1khz_csv", chain_session, &capture);
     g.finish();
 
     // The same module-samples from 8 modules for 4 s: a working set that fits the L1 cache.
@@ -96,14 +87,25 @@ fn replay(c: &mut Criterion) {
     g.throughput(Throughput::Elements(
         (RATE_HZ * small_seconds) as u64 * u64::from(SMALL_MODULES),
     ));
-    g.bench_function("8_modules_1khz_4s_csv", |b| {
+    bench_replay(&mut g, "8_modules_1khz_4s_csv", session, &small);
+    g.finish();
+}
+
+/// Benchmarks, as `name` in `g`, the replay of `capture` (read in `capture_chunks`) through a
+/// new session from `session` each time; the session's setup is not timed.
+fn bench_replay(
+    g: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    session: impl Fn() -> Session,
+    capture: &[u8],
+) {
+    g.bench_function(name, |b| {
         b.iter_batched(
-            || (session(), capture_chunks(&small)),
+            || (session(), capture_chunks(capture)),
             |(s, chunks)| black_box(run_replay(s, chunks).expect("replay")),
             BatchSize::LargeInput,
         )
     });
-    g.finish();
 }
 
 fn write_mcap(path: &std::path::Path, capture: &[u8], samples: &[Vec<imu_core::ImuSample>]) -> u64 {
